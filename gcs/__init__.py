@@ -1,0 +1,1 @@
+"""Ground station: formations, arrangement, conversion plans and the GCS process."""

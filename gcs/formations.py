@@ -1,0 +1,171 @@
+"""Formations: slot layouts centred on the origin, with a leading slot (paper section VII).
+
+Coordinates are a local plane (x forward/north, y right/east, metres). Every shape's "front" is
++x; its leading slot is the slot furthest forward (the apex of the triangle, a corner of the
+square).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcs.errors import FormationError
+from gcs.pointfile import read_points
+
+
+@dataclass(frozen=True)
+class Formation:
+    """n slots (an n x 2 array with sum 0) and the index of the leading slot."""
+
+    name: str
+    slots: np.ndarray
+    leading_slot: int
+
+    @property
+    def size(self) -> int:
+        return len(self.slots)
+
+
+def _centred(name: str, points: np.ndarray, leading_slot: int) -> Formation:
+    points = np.asarray(points, dtype=float)
+    slots = points - points.mean(axis=0)
+    slots.setflags(write=False)
+    return Formation(name, slots, leading_slot)
+
+
+def _check(n: int, area: float, minimum: int, shape: str) -> None:
+    if not isinstance(n, (int, np.integer)) or n < minimum:
+        raise FormationError(f"a {shape} needs at least {minimum} vehicles, got {n}")
+    if not (math.isfinite(area) and area > 0):
+        raise FormationError(f"formation area must be a positive number, got {area}")
+
+
+def _along(vertices: np.ndarray, n: int) -> np.ndarray:
+    """n points evenly spaced by arc length along the closed polygon, starting at vertex 0."""
+    closed = np.vstack([vertices, vertices[:1]])
+    edges = np.diff(closed, axis=0)
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    ends = np.cumsum(lengths)
+    s = np.arange(n) * ends[-1] / n
+    edge = np.searchsorted(ends, s, side="right")
+    start = ends[edge] - lengths[edge]
+    t = (s - start) / lengths[edge]
+    return closed[edge] + t[:, None] * edges[edge]
+
+
+def square(n: int, area: float) -> Formation:
+    """n slots evenly along the perimeter of a square of side sqrt(area), from the front corner."""
+    _check(n, area, 4, "square")
+    h = math.sqrt(area) / 2
+    corners = np.array([[h, h], [h, -h], [-h, -h], [-h, h]])
+    return _centred("square", _along(corners, n), 0)
+
+
+def circle(n: int, area: float) -> Formation:
+    """n slots evenly on a circle of radius sqrt(area/pi) (paper section VII.B)."""
+    _check(n, area, 2, "circle")
+    radius = math.sqrt(area / math.pi)
+    angle = 2 * math.pi * np.arange(n) / n
+    return _centred("circle", radius * np.column_stack([np.cos(angle), np.sin(angle)]), 0)
+
+
+def triangle_split(n: int, side: float, base: float) -> tuple[int, int]:
+    """x slots on each equal side and y on the base, 3 + 2x + y = n, spacing as even as can be."""
+    candidates = [(x, n - 3 - 2 * x) for x in range((n - 3) // 2 + 1)]
+    return min(candidates, key=lambda xy: abs(side / (xy[0] + 1) - base / (xy[1] + 1)))
+
+
+def triangle(n: int, area: float, aspect: float = math.sqrt(3)) -> Formation:
+    """The paper's isosceles triangle (section VII.A): apex A forward, AD = a, BC = 2b, a*b = area.
+
+    `aspect` is a/b; the default sqrt(3) makes it equilateral. The vertices sit so that the
+    triangle's centroid is the origin (AO = 2 OD) before the slots are re-centred.
+    """
+    _check(n, area, 3, "triangle")
+    if not (math.isfinite(aspect) and aspect > 0):
+        raise FormationError(f"triangle aspect must be positive, got {aspect}")
+    b = math.sqrt(area / aspect)
+    a = aspect * b
+    apex, left, right = np.array([[2 * a / 3, 0.0], [-a / 3, -b], [-a / 3, b]])
+    x, y = triangle_split(n, math.hypot(a, b), 2 * b)
+    side_a = np.linspace(apex, left, x + 2)[:-1]
+    base = np.linspace(left, right, y + 2)[:-1]
+    side_b = np.linspace(right, apex, x + 2)[:-1]
+    return _centred("triangle", np.vstack([side_a, base, side_b]), 0)
+
+
+def line(n: int, area: float) -> Formation:
+    """n slots abreast on a line across the front, spaced sqrt(area / n) (a cell of area/n each)."""
+    _check(n, area, 2, "line")
+    spacing = math.sqrt(area / n)
+    points = np.column_stack([np.zeros(n), spacing * np.arange(n)])
+    return _centred("line", points, 0)
+
+
+def grid(n: int, area: float) -> Formation:
+    """n slots row by row on a near-square grid spaced sqrt(area / n), from a front corner."""
+    _check(n, area, 2, "grid")
+    cols = math.ceil(math.sqrt(n))
+    spacing = math.sqrt(area / n)
+    row, col = np.divmod(np.arange(n), cols)
+    points = spacing * np.column_stack([-row, col]).astype(float)
+    return _centred("grid", points, 0)
+
+
+SHAPES = {"square": square, "triangle": triangle, "circle": circle, "line": line, "grid": grid}
+
+
+def from_points(name: str, points: object, leading_slot: int = 0) -> Formation:
+    """A formation from given slot positions, re-centred; they must be finite and distinct."""
+    try:
+        array = np.asarray(points, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise FormationError(f"{name}: slots must be numbers ({exc})") from None
+    if array.ndim != 2 or array.shape[1] != 2 or len(array) < 2:
+        raise FormationError(f"{name}: need at least 2 slots of two coordinates x,y")
+    if not np.isfinite(array).all():
+        raise FormationError(f"{name}: slot coordinates must be finite")
+    if len(np.unique(array, axis=0)) != len(array):
+        raise FormationError(f"{name}: two slots are at the same position")
+    if not 0 <= leading_slot < len(array):
+        raise FormationError(f"{name}: leading slot {leading_slot} is not a slot index")
+    return _centred(name, array, int(leading_slot))
+
+
+def load(path: str | Path) -> Formation:
+    """Slots from a JSON or CSV file (see `gcs.pointfile.read_points`), re-centred."""
+    points, leading = read_points(path)
+    return from_points(Path(path).name, points, leading or 0)
+
+
+def make(shape: str, n: int, area: float) -> Formation:
+    """A named shape with n slots of the given area, or slots from a file (then n must match)."""
+    if shape in SHAPES:
+        return SHAPES[shape](n, area)
+    formation = load(shape)
+    if formation.size != n:
+        raise FormationError(
+            f"formation file {shape} has {formation.size} slots but there are {n} vehicles"
+        )
+    return formation
+
+
+def reference_tree(formation: Formation) -> np.ndarray:
+    """The reference slot of every slot for leader mode (-1 for the leading slot).
+
+    Each slot follows the nearest slot that is strictly closer to the leading slot, so the tree
+    is acyclic and rooted at the leading slot (every path strictly decreases that distance).
+    """
+    slots = formation.slots
+    to_leader = np.linalg.norm(slots - slots[formation.leading_slot], axis=1)
+    between = np.linalg.norm(slots[:, None, :] - slots[None, :, :], axis=2)
+    tolerance = 1e-9 * max(1.0, float(to_leader.max()))
+    closer = to_leader[None, :] < to_leader[:, None] - tolerance
+    between = np.where(closer, between, np.inf)
+    parent = np.argmin(between, axis=1)
+    parent[formation.leading_slot] = -1
+    return parent

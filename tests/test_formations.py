@@ -1,0 +1,155 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gcs import formations
+from gcs.errors import FormationError
+
+AREA = 28800.0
+MINIMUM = {"square": 4, "triangle": 3, "circle": 2, "line": 2, "grid": 2}
+
+
+@pytest.mark.parametrize("shape", list(formations.SHAPES))
+def test_every_shape_is_centred_with_n_distinct_slots(shape):
+    for n in range(MINIMUM[shape], 60):
+        formation = formations.SHAPES[shape](n, AREA)
+        assert formation.slots.shape == (n, 2)
+        assert np.abs(formation.slots.sum(axis=0)).max() < 1e-9
+        assert len(np.unique(formation.slots.round(9), axis=0)) == n
+        assert 0 <= formation.leading_slot < n
+
+
+@pytest.mark.parametrize("shape", list(formations.SHAPES))
+def test_reference_tree_is_rooted_at_the_leading_slot(shape):
+    for n in range(MINIMUM[shape], 201):
+        formation = formations.SHAPES[shape](n, AREA)
+        parent = formations.reference_tree(formation)
+        lead = formation.leading_slot
+        assert parent[lead] == -1
+        assert (np.delete(parent, lead) >= 0).all()
+        to_leader = np.linalg.norm(formation.slots - formation.slots[lead], axis=1)
+        for slot in range(n):
+            seen = set()
+            while slot != lead:
+                assert slot not in seen
+                seen.add(slot)
+                assert to_leader[parent[slot]] < to_leader[slot]
+                slot = parent[slot]
+
+
+def test_reference_is_the_nearest_closer_slot():
+    formation = formations.square(16, AREA)
+    parent = formations.reference_tree(formation)
+    side = math.sqrt(AREA)
+    spacing = side / 4
+    for slot in range(1, 16):
+        gap = np.linalg.norm(formation.slots[slot] - formation.slots[parent[slot]])
+        assert gap == pytest.approx(spacing)
+
+
+def test_circle_radius_and_spacing():
+    formation = formations.circle(15, AREA)
+    radii = np.linalg.norm(formation.slots, axis=1)
+    assert radii == pytest.approx(np.full(15, math.sqrt(AREA / math.pi)))
+
+
+def test_square_has_its_corners_when_n_is_a_multiple_of_four():
+    formation = formations.square(16, AREA)
+    half = math.sqrt(AREA) / 2
+    corners = {(half, half), (half, -half), (-half, -half), (-half, half)}
+    slots = {tuple(p) for p in formation.slots.round(9)}
+    assert {tuple(np.round(c, 9)) for c in corners} <= slots
+    assert tuple(formation.slots[formation.leading_slot].round(9)) == (
+        round(half, 9),
+        round(half, 9),
+    )
+
+
+def test_square_slots_lie_on_the_perimeter():
+    formation = formations.square(15, AREA)
+    half = math.sqrt(AREA) / 2
+    # Undo the re-centring: slot 0 is the corner (half, half) of the nominal square.
+    perimeter = formation.slots - formation.slots[0] + np.array([half, half])
+    assert np.isclose(np.abs(perimeter).max(axis=1), half).all()
+
+
+def test_triangle_layout_follows_the_paper():
+    n = 15
+    formation = formations.triangle(n, AREA)
+    x, y = formations.triangle_split(n, math.hypot(math.sqrt(3), 1), 2.0)
+    assert 3 + 2 * x + y == n
+    apex = formation.slots[formation.leading_slot]
+    assert apex[1] == pytest.approx(0.0, abs=1e-9)
+    assert apex[0] == formation.slots[:, 0].max()
+    # Equilateral by default: the three vertices are equally far apart.
+    hull = formation.slots[[0, x + 1, x + y + 2]]
+    sides = [np.linalg.norm(hull[i] - hull[(i + 1) % 3]) for i in range(3)]
+    assert sides == pytest.approx([sides[0]] * 3)
+    assert 0.5 * sides[0] ** 2 * math.sin(math.pi / 3) == pytest.approx(AREA)
+
+
+def test_triangle_split_spaces_slots_evenly():
+    for n in range(3, 100):
+        x, y = formations.triangle_split(n, 200.0, 200.0)
+        assert 3 + 2 * x + y == n
+        assert abs(x - y) <= 2
+
+
+@pytest.mark.parametrize(
+    ("shape", "n", "area", "message"),
+    [
+        ("square", 3, AREA, "at least 4"),
+        ("triangle", 2, AREA, "at least 3"),
+        ("circle", 1, AREA, "at least 2"),
+        ("circle", 5, 0.0, "positive"),
+        ("circle", 5, float("nan"), "positive"),
+    ],
+)
+def test_bad_shapes_are_refused(shape, n, area, message):
+    with pytest.raises(FormationError, match=message):
+        formations.SHAPES[shape](n, area)
+
+
+def test_slots_from_json_and_csv(tmp_path):
+    points = [[0, 0], [10, 0], [10, 10], [0, 10]]
+    json_file = tmp_path / "f.json"
+    json_file.write_text(json.dumps({"slots": points, "leading_slot": 2}))
+    formation = formations.load(json_file)
+    assert formation.leading_slot == 2
+    assert formation.slots == pytest.approx(np.array(points) - 5.0)
+    csv_file = tmp_path / "f.csv"
+    csv_file.write_text("x,y,leading\n0,0,\n10,0,1\n10,10,\n0,10,\n")
+    formation = formations.load(csv_file)
+    assert formation.leading_slot == 1
+    assert formation.slots == pytest.approx(np.array(points) - 5.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "suffix", "message"),
+    [
+        ("[[0, 0], [0, 0]]", ".json", "same position"),
+        ("[[0, 0], [1, nan]]", ".json", "not valid JSON"),
+        ('{"slots": [[0, 0], [1, 1]], "leading_slot": 5}', ".json", "leading slot"),
+        ("0,0\n1\n", ".csv", "two coordinates"),
+        ("0,0\n1,a\n", ".csv", "numbers"),
+        ("0,0,1\n1,1,1\n", ".csv", "more than one"),
+        ("[[0, 0, 0], [1, 1, 1]]", ".json", "two coordinates"),
+    ],
+)
+def test_bad_slot_files_are_refused(tmp_path, text, suffix, message):
+    path = tmp_path / f"f{suffix}"
+    path.write_text(text)
+    with pytest.raises(FormationError, match=message):
+        formations.load(path)
+
+
+def test_make_checks_the_file_size_against_the_vehicles(tmp_path):
+    path = tmp_path / "f.json"
+    path.write_text("[[0, 0], [1, 0], [0, 1]]")
+    assert formations.make(str(path), 3, AREA).size == 3
+    with pytest.raises(FormationError, match="3 slots but there are 4 vehicles"):
+        formations.make(str(path), 4, AREA)
+    with pytest.raises(FormationError, match="cannot read"):
+        formations.make(str(tmp_path / "missing.csv"), 4, AREA)
