@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
-from gcs.commands import plan
+from gcs.commands import plan, simulate
 from gcs.errors import FormationError
 
-COMMANDS = (plan,)
+COMMANDS = (plan, simulate)
 
 
 class Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (no usage dump), exit status 2."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # Let "-100,0" be a value (an X,Y point), not an unknown option.
+        self._negative_number_matcher = re.compile(r"^-\d*\.?\d+(e-?\d+)?(,-?\d*\.?\d+)?$")
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")

@@ -42,3 +42,23 @@ def plot_plan(start: np.ndarray, plan: Plan, path: str | Path) -> None:
     )
     axes.legend(loc="best", fontsize=8)
     save(figure, path)
+
+
+def plot_runs(start: np.ndarray, runs, path: str | Path) -> None:
+    """Trajectories of every vehicle, coloured by phase, with each phase's final goals."""
+    figure, axes = plt.subplots(figsize=(7, 7))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    axes.scatter(start[:, 0], start[:, 1], s=14, color="black", label="start", zorder=3)
+    for k, run in enumerate(runs):
+        colour = colours[k % len(colours)]
+        paths = run.trajectory
+        for vehicle in range(paths.shape[1]):
+            axes.plot(paths[:, vehicle, 0], paths[:, vehicle, 1], color=colour, lw=0.7)
+        goals = run.final_goals
+        axes.scatter(goals[:, 0], goals[:, 1], marker="x", s=30, color=colour, label=run.phase.name)
+    axes.set_aspect("equal")
+    axes.set_xlabel("x (m)")
+    axes.set_ylabel("y (m)")
+    axes.set_title("trajectories (x: goals reached at the end of each phase)")
+    axes.legend(loc="best", fontsize=8)
+    save(figure, path)

@@ -1,0 +1,67 @@
+"""`formation simulate`: one simulated conversion from random start positions, in-process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from gcs.commands.options import (
+    add_formation_options,
+    add_rule_options,
+    formation_and_start,
+    sim_params,
+)
+from gcs.tables import format_table
+from vehicle_sim.batch import simulate_conversion
+
+REPORT_FIELDS = (
+    "estimated_cost",
+    "practical_cost",
+    "formation_bias",
+    "slots",
+    "min_separation",
+    "collisions",
+    "reached",
+)
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser("simulate", help="simulate one conversion in-process")
+    add_formation_options(parser)
+    parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 66)")
+    add_rule_options(parser)
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    parser.add_argument("--plot", metavar="PNG", help="draw trajectories, slots and goals")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    formation, start = formation_and_start(args)
+    params = sim_params(args)
+    runs = simulate_conversion(
+        start, formation, args.mode, args.center, args.leader, args.d0, params, args.seed
+    )
+    reports = [run.report for run in runs]
+    if args.json:
+        print(json.dumps(summary(reports) | {"phases": [r.as_dict() for r in reports]}))
+    else:
+        rows = [[r.name] + [getattr(r, f) for f in REPORT_FIELDS] for r in reports]
+        print(format_table(["phase", *REPORT_FIELDS], rows))
+    if args.plot:
+        from gcs.plots import plot_runs
+
+        plot_runs(start, runs, args.plot)
+    return 0
+
+
+def summary(reports) -> dict:
+    """The whole conversion under the report names: costs and slots add up over the phases."""
+    return {
+        "estimated_cost": sum(r.estimated_cost for r in reports),
+        "practical_cost": sum(r.practical_cost for r in reports),
+        "formation_bias": reports[-1].formation_bias,
+        "slots": sum(r.slots for r in reports),
+        "min_separation": min(r.min_separation for r in reports),
+        "collisions": sum(r.collisions for r in reports),
+        "reached": all(r.reached for r in reports),
+    }

@@ -1,0 +1,94 @@
+"""Scenarios: a sequence of conversions flown one after another (paper section VIII.A)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcs import formations
+from gcs.errors import FormationError
+from gcs.plan import MODES
+
+
+@dataclass(frozen=True)
+class Step:
+    """One conversion: to `formation` (a shape name or slots file) in `mode`."""
+
+    formation: str
+    mode: str = "center"
+    center: tuple[float, float] | None = None
+    leader: int | None = None
+    d0: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    vehicles: int
+    area: float
+    steps: tuple[Step, ...]
+
+    def formation(self, step: Step) -> formations.Formation:
+        return formations.make(step.formation, self.vehicles, self.area)
+
+
+PAPER = Scenario(
+    "paper",
+    15,
+    28800.0,
+    (
+        Step("square", "leader"),
+        Step("circle", "center"),
+        Step("triangle", "center"),
+        Step("circle", "center", center=(-100.0, 0.0)),
+    ),
+)
+
+
+def _step(entry: dict, where: str) -> Step:
+    if not isinstance(entry, dict) or "formation" not in entry:
+        raise FormationError(f"{where}: every step needs a 'formation'")
+    unknown = set(entry) - {"formation", "mode", "center", "leader", "d0"}
+    if unknown:
+        raise FormationError(f"{where}: unknown step keys {sorted(unknown)}")
+    mode = entry.get("mode", "center")
+    if mode not in MODES:
+        raise FormationError(f"{where}: mode must be one of {', '.join(MODES)}, got {mode!r}")
+    center = entry.get("center")
+    if center is not None:
+        center = np.asarray(center, dtype=float)
+        if center.shape != (2,) or not np.isfinite(center).all():
+            raise FormationError(f"{where}: center must be [x, y]")
+        center = (float(center[0]), float(center[1]))
+    return Step(entry["formation"], mode, center, entry.get("leader"), entry.get("d0"))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A scenario from JSON: {"vehicles": N, "area": S, "steps": [{"formation": ..., "mode": ...,
+    "center": [x, y], "leader": i, "d0": d}, ...]}."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise FormationError(f"cannot read scenario {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise FormationError(f"{path.name}: not valid JSON ({exc.msg})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
+        raise FormationError(f"{path.name}: a scenario needs a non-empty 'steps' list")
+    steps = tuple(
+        _step(entry, f"{path.name} step {i + 1}") for i, entry in enumerate(data["steps"])
+    )
+    vehicles, area = data.get("vehicles", PAPER.vehicles), data.get("area", PAPER.area)
+    if not isinstance(vehicles, int) or vehicles < 2:
+        raise FormationError(f"{path.name}: vehicles must be an integer >= 2")
+    if not isinstance(area, (int, float)) or not area > 0:
+        raise FormationError(f"{path.name}: area must be a positive number")
+    return Scenario(path.stem, vehicles, float(area), steps)
+
+
+def scenario_named(name: str) -> Scenario:
+    """The built-in `paper` scenario, or one from a JSON file."""
+    return PAPER if name == "paper" else load_scenario(name)

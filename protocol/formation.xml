@@ -1,0 +1,56 @@
+<?xml version="1.0"?>
+<mavlink>
+  <!-- formation-gcs dialect: common.xml plus the messages of semi-centralized formation control. -->
+  <!-- Message ids 54000-54099 (inside 54000-59999, unallocated in the MAVLink registry's all.xml). -->
+  <!-- common.xml, standard.xml and minimal.xml next to this file are verbatim copies of the ones -->
+  <!-- shipped with pymavlink; regenerate with `python -m protocol.regenerate`.                 -->
+  <include>common.xml</include>
+  <version>3</version>
+  <dialect>0</dialect>
+  <enums>
+    <enum name="FORMATION_STATE_FLAGS" bitmask="true">
+      <description>Status bits a vehicle reports in FORMATION_STATE.flags.</description>
+      <entry value="1" name="FORMATION_STATE_FLAGS_HAS_GOAL">
+        <description>The vehicle holds a goal for FORMATION_STATE.phase (from FORMATION_FOLLOW or SET_POSITION_TARGET_LOCAL_NED).</description>
+      </entry>
+      <entry value="2" name="FORMATION_STATE_FLAGS_SETTLED">
+        <description>The vehicle is in the innermost ring of the polar partition around its goal and has stopped (v = 0).</description>
+      </entry>
+      <entry value="4" name="FORMATION_STATE_FLAGS_WAITING">
+        <description>No safe region was free this slot: the vehicle waited instead of moving.</description>
+      </entry>
+      <entry value="8" name="FORMATION_STATE_FLAGS_AVOIDING">
+        <description>A collision was foreseen in the inner region: the vehicle moved to a neighbouring sector of its ring instead.</description>
+      </entry>
+      <entry value="16" name="FORMATION_STATE_FLAGS_REFERENCE_STALE">
+        <description>Leader mode: no state of the reference vehicle arrived for this slot; the last known one was used.</description>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="54000" name="FORMATION_FOLLOW">
+      <description>Goal of one vehicle for a formation phase (GCS to vehicle). The goal is the reference vehicle's current position plus the offset, in the shared local frame (x north, y east, as SET_POSITION_TARGET_LOCAL_NED); in leader mode it moves with the reference. With reference_system 0 there is no reference and the goal is the fixed local position (offset_x, offset_y), the phase-tagged equivalent of a position-only SET_POSITION_TARGET_LOCAL_NED. A newer phase replaces the goal; a goal of an older phase than the vehicle's current goal is ignored.</description>
+      <field type="uint8_t" name="target_system">System ID of the vehicle this goal is for.</field>
+      <field type="uint8_t" name="target_component">Component ID of the vehicle (0 for all components).</field>
+      <field type="uint16_t" name="phase">Formation phase this goal belongs to; the GCS increments it for every new formation or conversion (0 is reserved for no phase).</field>
+      <field type="uint8_t" name="reference_system">System ID of the reference vehicle whose position plus the offset is the goal; 0 for no reference (the offset is an absolute local position).</field>
+      <field type="float" name="offset_x" units="m">Goal offset from the reference vehicle along local x (absolute local x if reference_system is 0).</field>
+      <field type="float" name="offset_y" units="m">Goal offset from the reference vehicle along local y (absolute local y if reference_system is 0).</field>
+    </message>
+    <message id="54001" name="FORMATION_TICK">
+      <description>Time-slot tick of the synchronizer (the GCS, or the leader in leader mode) to all vehicles: every vehicle makes exactly one move per slot, so the swarm advances in lockstep.</description>
+      <field type="uint32_t" name="slot">Index k of the time slot that starts now; increases by one per tick.</field>
+      <field type="uint16_t" name="phase">Formation phase the synchronizer is in (0 for no phase).</field>
+    </message>
+    <message id="54002" name="FORMATION_STATE">
+      <description>State of one vehicle for a time slot (vehicle to GCS, once per slot). The sender's system ID identifies the vehicle. The GCS relays the frame's bytes unchanged (source system ID and signature kept, as a MAVLink router does) to the vehicles that sense this one.</description>
+      <field type="uint32_t" name="slot">Time slot k this state belongs to.</field>
+      <field type="uint16_t" name="phase">Phase of the goal the vehicle is pursuing (0 if it has none); doubles as the acknowledgement of FORMATION_FOLLOW.</field>
+      <field type="float" name="x" units="m">Position along local x at slot k.</field>
+      <field type="float" name="y" units="m">Position along local y at slot k.</field>
+      <field type="float" name="next_x" units="m">Position along local x the vehicle announces for slot k + 1 (equal to x when it does not move).</field>
+      <field type="float" name="next_y" units="m">Position along local y the vehicle announces for slot k + 1 (equal to y when it does not move).</field>
+      <field type="uint8_t" name="flags" enum="FORMATION_STATE_FLAGS" display="bitmask">Status bits.</field>
+    </message>
+  </messages>
+</mavlink>

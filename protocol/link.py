@@ -1,0 +1,387 @@
+"""MAVLink 2 over UDP on a raw non-blocking socket: one peer (udpout) or a hub of many (udpin).
+
+Unlike pymavlink's ``udpin``, which answers only the last peer it heard, a Link keeps one address
+per system id, learned from the frames it accepts, so a GCS can talk to every vehicle.
+Each datagram holds whole frames: a frame cut off at the end of a datagram is counted as
+truncated and dropped, and never joins with the next datagram from that peer.
+"""
+
+import errno
+import ipaddress
+import logging
+import select
+import socket
+import time
+from collections import Counter
+from collections.abc import Callable, Collection, Iterable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+from protocol.address import Endpoint, SockAddr, parse_endpoint, resolve
+from protocol.errors import AddressInUseError, LinkError, UnknownSystemError
+from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.signing import KEY_BYTES, Parser, signing_timestamp
+
+logger = logging.getLogger(__name__)
+
+Direction = Literal["rx", "tx"]
+FrameHook = Callable[[Direction, float, SockAddr, bytes, MAVLinkMessage | None], None]
+"""on_frame(direction, time_s, peer, raw_bytes, msg): msg is None for a received frame dropped."""
+
+MAX_DATAGRAM_BYTES = 65535
+MAX_DATAGRAMS_PER_POLL = 4096
+RECV_BUFFER_BYTES = 1 << 20
+
+_MARKER_V1 = 0xFE
+_MARKER_V2 = 0xFD
+_BAD_DATA_REASONS = (("Bad prefix", "bad_prefix"), ("CRC", "bad_crc"), ("incompat", "bad_flags"))
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link; every received frame lands in exactly one of the rx-side counters."""
+
+    rx: Counter[str] = field(default_factory=Counter)
+    """Accepted frames by message type."""
+    tx: Counter[str] = field(default_factory=Counter)
+    """Datagrams sent by message type (a broadcast counts once per destination)."""
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    tx_bytes: int = 0
+    malformed: Counter[str] = field(default_factory=Counter)
+    """Dropped frames by reason: bad_prefix, bad_crc, bad_flags, truncated, mavlink1, bad_frame."""
+    unknown_msgid: Counter[int] = field(default_factory=Counter)
+    """Dropped frames of message ids the dialect lacks, by id."""
+    unsigned: int = 0
+    """Frames without a signature, dropped because signing is on."""
+    bad_signature: int = 0
+    """Signed frames whose HMAC does not match our key."""
+    replayed: int = 0
+    """Correctly signed frames with a stale timestamp (a replay, or a stream far behind)."""
+    unknown_system: Counter[int] = field(default_factory=Counter)
+    """Frames from system ids outside allowed_systems, by id."""
+    send_errors: int = 0
+    address_changes: int = 0
+    """Times a known system id was heard from a new address (and the new one kept)."""
+
+    @property
+    def rx_dropped(self) -> int:
+        """All received frames the link dropped."""
+        return (
+            self.malformed.total()
+            + self.unknown_msgid.total()
+            + self.unsigned
+            + self.bad_signature
+            + self.replayed
+            + self.unknown_system.total()
+        )
+
+
+@dataclass
+class Peer:
+    """What the link knows of one remote system."""
+
+    address: SockAddr
+    last_heard_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """An accepted frame: the decoded message, the address it came from, the time it arrived."""
+
+    msg: MAVLinkMessage
+    peer: SockAddr
+    time_s: float
+
+
+class Link:
+    """A UDP MAVLink 2 link; ``udpin:HOST:PORT`` listens (hub), ``udpout:HOST:PORT`` sends to one.
+
+    With ``signing_key`` every outgoing frame is signed and every incoming frame must carry a
+    valid signature with a fresh timestamp. ``allowed_systems``, if given, drops frames from
+    other system ids. ``on_frame`` sees the exact bytes of every frame received (accepted or
+    not) and sent. ``clock`` gives Unix time in seconds, for frame times and signing timestamps.
+    """
+
+    def __init__(
+        self,
+        address: str | Endpoint,
+        *,
+        source_system: int,
+        source_component: int,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        allowed_systems: Collection[int] | None = None,
+        on_frame: FrameHook | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.endpoint = address if isinstance(address, Endpoint) else parse_endpoint(address)
+        if signing_key is not None and len(signing_key) != KEY_BYTES:
+            raise LinkError(f"signing key must be {KEY_BYTES} bytes, got {len(signing_key)}")
+        self.on_frame = on_frame
+        self.stats = LinkStats()
+        self._clock = clock
+        self._allowed = None if allowed_systems is None else frozenset(allowed_systems)
+        self._peers: dict[int, Peer] = {}
+        self._parsers: dict[SockAddr, Parser] = {}
+        self._mav = dialect.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._signing = self._mav.signing
+        if signing_key is not None:
+            self._signing.secret_key = signing_key
+            self._signing.sign_outgoing = True
+            self._signing.link_id = link_id
+            self._signing.timestamp = signing_timestamp(clock())
+        family, sockaddr = resolve(self.endpoint)
+        self._remote: SockAddr | None = None
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            self._sock.setblocking(False)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
+            if self.endpoint.mode == "udpin":
+                self._sock.bind(sockaddr)
+            else:
+                self._remote = sockaddr
+                self._sock.bind((_local_host_for(family, sockaddr[0]), 0))
+        except OSError as exc:
+            self._sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise AddressInUseError(
+                    f"cannot open {self.endpoint}: address already in use"
+                ) from exc
+            raise LinkError(f"cannot open {self.endpoint}: {exc.strerror}") from exc
+
+    # -- properties -------------------------------------------------------------------------
+
+    @property
+    def local_address(self) -> SockAddr:
+        """The bound local socket address (its port is the real one when 0 was asked)."""
+        return self._sock.getsockname()
+
+    @property
+    def port(self) -> int:
+        """The bound local port."""
+        return self.local_address[1]
+
+    @property
+    def source_system(self) -> int:
+        return self._mav.srcSystem
+
+    @property
+    def peers(self) -> Mapping[int, Peer]:
+        """Known systems by id, each with its latest address and when it was last heard."""
+        return MappingProxyType(self._peers)
+
+    def address_of(self, sysid: int) -> SockAddr:
+        """The address frames from sysid last came from."""
+        peer = self._peers.get(sysid)
+        if peer is None:
+            raise UnknownSystemError(
+                f"no frame received yet from system {sysid} on {self.endpoint}"
+            )
+        return peer.address
+
+    def fileno(self) -> int:
+        """The socket's descriptor, for callers that select on several sources."""
+        return self._sock.fileno()
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> "Link":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # -- receiving --------------------------------------------------------------------------
+
+    def poll(self, timeout: float | None = 0.0) -> list[Received]:
+        """Wait up to timeout seconds (None: forever) for data, then read every queued datagram."""
+        if timeout != 0.0:
+            readable, _, _ = select.select([self._sock], [], [], timeout)
+            if not readable:
+                return []
+        received: list[Received] = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, peer = self._sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except BlockingIOError:
+                break
+            self._on_datagram(data, peer, self._clock(), received)
+        return received
+
+    def _on_datagram(self, data: bytes, peer: SockAddr, now: float, out: list[Received]) -> None:
+        self.stats.rx_datagrams += 1
+        self.stats.rx_bytes += len(data)
+        parser = self._parsers.get(peer)
+        if parser is None:
+            parser = self._parsers[peer] = self._new_parser()
+        chunk, consumed, reason = data, 0, "truncated"
+        while True:
+            try:
+                m = parser.parse_char(chunk)
+            except Exception as exc:  # untrusted bytes must never escape as an exception
+                logger.debug("parser error from %s: %s", peer, exc)
+                reason = "bad_frame"
+                break
+            if m is None:
+                break
+            consumed += len(m.get_msgbuf())
+            self._on_frame_in(m, parser, peer, now, out)
+            chunk = b""
+        if consumed < len(data):  # a partial frame is left: drop it and start the peer afresh
+            self._drop(now, peer, data[consumed:], reason)
+            self._parsers[peer] = self._new_parser()
+
+    def _new_parser(self) -> Parser:
+        parser = Parser(None, srcSystem=self._mav.srcSystem, srcComponent=self._mav.srcComponent)
+        parser.robust_parsing = True
+        parser.signing = self._signing  # one replay state and timestamp for the whole link
+        return parser
+
+    def _on_frame_in(
+        self, m: MAVLinkMessage, parser: Parser, peer: SockAddr, now: float, out: list[Received]
+    ) -> None:
+        raw = bytes(m.get_msgbuf())
+        if isinstance(m, dialect.MAVLink_bad_data):
+            if m.reason == "Invalid signature":
+                if not (raw[0] == _MARKER_V2 and raw[2] & dialect.MAVLINK_IFLAG_SIGNED):
+                    self.stats.unsigned += 1
+                elif parser.signature_fault == "replayed":
+                    self.stats.replayed += 1
+                else:
+                    self.stats.bad_signature += 1
+                self._notify("rx", now, peer, raw, None)
+            else:
+                self._drop(now, peer, raw, _classify(m.reason))
+            return
+        if isinstance(m, dialect.MAVLink_unknown):
+            self.stats.unknown_msgid[_frame_msgid(raw)] += 1
+            self._notify("rx", now, peer, raw, None)
+            return
+        if raw[0] == _MARKER_V1:
+            self._drop(now, peer, raw, "mavlink1")
+            return
+        sysid = m.get_srcSystem()
+        if self._allowed is not None and sysid not in self._allowed:
+            self.stats.unknown_system[sysid] += 1
+            self._notify("rx", now, peer, raw, None)
+            return
+        self._learn(sysid, peer, now)
+        self.stats.rx[m.get_type()] += 1
+        self._notify("rx", now, peer, raw, m)
+        out.append(Received(m, peer, now))
+
+    def _learn(self, sysid: int, peer: SockAddr, now: float) -> None:
+        known = self._peers.get(sysid)
+        if known is None:
+            self._peers[sysid] = Peer(peer, now)
+            return
+        if known.address != peer:
+            self.stats.address_changes += 1
+            known.address = peer
+        known.last_heard_s = now
+
+    def _drop(self, now: float, peer: SockAddr, raw: bytes, reason: str) -> None:
+        self.stats.malformed[reason] += 1
+        self._notify("rx", now, peer, raw, None)
+
+    def _notify(
+        self, direction: Direction, now: float, peer: SockAddr, raw: bytes, m: MAVLinkMessage | None
+    ) -> None:
+        if self.on_frame is not None:
+            self.on_frame(direction, now, peer, raw, m)
+
+    # -- sending ----------------------------------------------------------------------------
+
+    def send(
+        self, msg: MAVLinkMessage, *, sysid: int | None = None, addr: SockAddr | None = None
+    ) -> bytes:
+        """Pack msg under our system id and send it to addr, else to sysid's address, else to
+        the udpout remote; returns the frame's bytes."""
+        if addr is None:
+            if sysid is not None:
+                addr = self.address_of(sysid)
+            elif self._remote is not None:
+                addr = self._remote
+            else:
+                raise LinkError(f"{self.endpoint} listens: say which sysid or addr to send to")
+        raw = self._pack(msg)
+        self._transmit(raw, msg, [addr])
+        return raw
+
+    def broadcast(self, msg: MAVLinkMessage, *, exclude: Collection[int] = ()) -> bytes:
+        """Pack msg once and send it to every known system not in exclude, one datagram per
+        distinct address (udpout: to the remote); returns the frame's bytes."""
+        raw = self._pack(msg)
+        if self._remote is not None:
+            self._transmit(raw, msg, [self._remote])
+        else:
+            self._transmit(raw, msg, self._addresses(s for s in self._peers if s not in exclude))
+        return raw
+
+    def forward(
+        self,
+        msg: MAVLinkMessage,
+        *,
+        sysids: Iterable[int] | None = None,
+        exclude: Collection[int] = (),
+    ) -> int:
+        """Relay a received frame's exact bytes (its source system id and signature kept) to
+        sysids (default: every known system), never back to its source or to exclude; returns
+        the number of datagrams sent."""
+        origin = msg.get_srcSystem()
+        origin_peer = self._peers.get(origin)
+        targets = self._peers if sysids is None else sysids
+        chosen = (s for s in targets if s != origin and s not in exclude)
+        addresses = [
+            a for a in self._addresses(chosen) if origin_peer is None or a != origin_peer.address
+        ]
+        self._transmit(bytes(msg.get_msgbuf()), msg, addresses)
+        return len(addresses)
+
+    def _addresses(self, sysids: Iterable[int]) -> list[SockAddr]:
+        """Distinct addresses of sysids, in first-seen order."""
+        return list(dict.fromkeys(self.address_of(s) for s in sysids))
+
+    def _pack(self, msg: MAVLinkMessage) -> bytes:
+        if self._signing.secret_key is not None:
+            # keep timestamps near wall time, so a peer that starts later accepts our stream
+            now = signing_timestamp(self._clock())
+            self._signing.timestamp = max(self._signing.timestamp, now)
+        raw = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return raw
+
+    def _transmit(self, raw: bytes, msg: MAVLinkMessage, addresses: Iterable[SockAddr]) -> None:
+        now = self._clock()
+        name = msg.get_type()
+        for addr in addresses:
+            try:
+                self._sock.sendto(raw, addr)
+            except OSError as exc:
+                self.stats.send_errors += 1
+                logger.debug("send of %s to %s failed: %s", name, addr, exc)
+                continue
+            self.stats.tx[name] += 1
+            self.stats.tx_bytes += len(raw)
+            self._notify("tx", now, addr, raw, msg)
+
+
+def _classify(reason: str) -> str:
+    """Short counter key for a pymavlink bad-data reason."""
+    return next((key for needle, key in _BAD_DATA_REASONS if needle in reason), "bad_frame")
+
+
+def _frame_msgid(raw: bytes) -> int:
+    """Message id from a frame's header (MAVLink_unknown only keeps it in its type name)."""
+    return int.from_bytes(raw[7:10], "little") if raw[0] == _MARKER_V2 else raw[5]
+
+
+def _local_host_for(family: socket.AddressFamily, remote_host: str) -> str:
+    """Bind a client to loopback when its remote is on loopback, else to every interface."""
+    loopback = ipaddress.ip_address(remote_host.partition("%")[0]).is_loopback
+    if family == socket.AF_INET6:
+        return "::1" if loopback else "::"
+    return "127.0.0.1" if loopback else "0.0.0.0"

@@ -1,0 +1,43 @@
+"""The one place the project imports MAVLink from: MAVLink 2 only, formation dialect, conventions.
+
+``MAVLINK20`` is set before anything imports ``pymavlink.mavutil`` (which reads it once, on first
+import). Everyone else writes ``from protocol.mavlink import dialect`` and uses its message
+classes, e.g. ``dialect.MAVLink_formation_tick_message(slot=7, phase=1)``.
+"""
+
+import os
+import sys
+
+os.environ["MAVLINK20"] = "1"
+
+from protocol.generated import formation as dialect  # noqa: E402
+
+_mavutil = sys.modules.get("pymavlink.mavutil")
+if _mavutil is not None and _mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+    raise ImportError(
+        "pymavlink.mavutil was imported before protocol.mavlink and chose MAVLink 1; "
+        "import protocol.mavlink first"
+    )
+
+MAVLinkMessage = dialect.MAVLink_message
+"""Base class of every decoded or to-be-sent message."""
+
+GCS_SYSID = 255
+GCS_COMPID = dialect.MAV_COMP_ID_MISSIONPLANNER
+VEHICLE_COMPID = dialect.MAV_COMP_ID_AUTOPILOT1
+VEHICLE_SYSIDS = range(1, 251)
+"""System ids a simulated vehicle may use (1..250)."""
+
+HEARTBEAT_PERIOD_S = 1.0
+LOST_AFTER_S = 5.0
+"""A peer silent for this long is lost (Skybrush's 5 s)."""
+
+TYPE_MASK_POSITION_ONLY = 3576
+"""SET_POSITION_TARGET_LOCAL_NED.type_mask: use x, y, z only (ArduPilot's position-only mask)."""
+TYPE_MASK_POSITION_YAW = 2552
+"""SET_POSITION_TARGET_LOCAL_NED.type_mask: use x, y, z and yaw (MAVSDK's offboard mask)."""
+
+
+def is_vehicle_sysid(sysid: int) -> bool:
+    """Whether sysid is in the range reserved for vehicles."""
+    return sysid in VEHICLE_SYSIDS

@@ -1,0 +1,58 @@
+"""Builders for the standard messages whose conventions the project fixes (SPEC section 8)."""
+
+from protocol.mavlink import (
+    TYPE_MASK_POSITION_ONLY,
+    TYPE_MASK_POSITION_YAW,
+    VEHICLE_COMPID,
+    dialect,
+)
+
+MAVLINK_VERSION = 3
+"""HEARTBEAT.mavlink_version as every MAVLink 2 stack sends it."""
+
+
+def heartbeat(
+    mav_type: int,
+    autopilot: int = dialect.MAV_AUTOPILOT_INVALID,
+    system_status: int = dialect.MAV_STATE_ACTIVE,
+) -> dialect.MAVLink_heartbeat_message:
+    """HEARTBEAT with no mode flags; the GCS sends heartbeat(dialect.MAV_TYPE_GCS)."""
+    return dialect.MAVLink_heartbeat_message(
+        type=mav_type,
+        autopilot=autopilot,
+        base_mode=0,
+        custom_mode=0,
+        system_status=system_status,
+        mavlink_version=MAVLINK_VERSION,
+    )
+
+
+def position_target(
+    target_system: int,
+    x: float,
+    y: float,
+    z: float = 0.0,
+    *,
+    yaw: float | None = None,
+    target_component: int = VEHICLE_COMPID,
+    time_boot_ms: int = 0,
+) -> dialect.MAVLink_set_position_target_local_ned_message:
+    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED: position only, or with yaw (rad)."""
+    return dialect.MAVLink_set_position_target_local_ned_message(
+        time_boot_ms=time_boot_ms,
+        target_system=target_system,
+        target_component=target_component,
+        coordinate_frame=dialect.MAV_FRAME_LOCAL_NED,
+        type_mask=TYPE_MASK_POSITION_ONLY if yaw is None else TYPE_MASK_POSITION_YAW,
+        x=x,
+        y=y,
+        z=z,
+        vx=0.0,
+        vy=0.0,
+        vz=0.0,
+        afx=0.0,
+        afy=0.0,
+        afz=0.0,
+        yaw=0.0 if yaw is None else yaw,
+        yaw_rate=0.0,
+    )

@@ -1,0 +1,271 @@
+"""The UDP link on real loopback sockets: hub addressing, relaying, bad input, frame hook."""
+
+import random
+import socket
+import struct
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from protocol.errors import LinkError, UnknownSystemError
+from protocol.link import Link, Received
+from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
+from protocol.messages import heartbeat
+
+
+def tick(slot: int = 1) -> dialect.MAVLink_formation_tick_message:
+    return dialect.MAVLink_formation_tick_message(slot=slot, phase=1)
+
+
+def state(slot: int = 1) -> dialect.MAVLink_formation_state_message:
+    return dialect.MAVLink_formation_state_message(slot, 1, 1.0, 2.0, 1.5, 2.5, 0)
+
+
+def receive(link: Link, count: int, timeout: float = 2.0) -> list[Received]:
+    """Poll until count frames are accepted or timeout passes."""
+    got: list[Received] = []
+    deadline = time.monotonic() + timeout
+    while len(got) < count and time.monotonic() < deadline:
+        got += link.poll(0.05)
+    return got
+
+
+def settle(link: Link, done: Callable[[], bool], timeout: float = 2.0) -> list[Received]:
+    """Poll until done() holds (or timeout passes); returns what was accepted meanwhile."""
+    got: list[Received] = []
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        got += link.poll(0.05)
+    return got
+
+
+def pack(msg, sysid: int = 9, *, mavlink1: bool = False) -> bytes:
+    """Frame bytes for msg as sysid would send them."""
+    return msg.pack(dialect.MAVLink(None, srcSystem=sysid, srcComponent=1), force_mavlink1=mavlink1)
+
+
+def frame_with_id(msgid: int, payload: bytes = b"\x01\x02") -> bytes:
+    """A MAVLink 2 frame of any message id (CRC not meaningful for ids the dialect lacks)."""
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 9, 1, msgid & 0xFFFF, msgid >> 16
+    )
+    return header + payload + b"\x00\x00"
+
+
+@pytest.fixture
+def hub() -> Iterator[Link]:
+    with Link("udpin:127.0.0.1:0", source_system=GCS_SYSID, source_component=GCS_COMPID) as link:
+        yield link
+
+
+@pytest.fixture
+def raw(hub: Link) -> Iterator[Callable[[bytes], None]]:
+    """Send raw datagrams to the hub from a plain socket."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    yield lambda data: sock.sendto(data, ("127.0.0.1", hub.port))
+    sock.close()
+
+
+def vehicle(hub: Link, sysid: int) -> Link:
+    return Link(
+        f"udpout:127.0.0.1:{hub.port}", source_system=sysid, source_component=VEHICLE_COMPID
+    )
+
+
+def test_hub_keeps_one_address_per_sysid_and_sends_to_the_right_one(hub: Link) -> None:
+    vehicles = {sysid: vehicle(hub, sysid) for sysid in (1, 2, 3)}
+    try:
+        for v in vehicles.values():
+            v.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        assert len(receive(hub, 3)) == 3
+        assert {s: p.address for s, p in hub.peers.items()} == {
+            s: v.local_address for s, v in vehicles.items()
+        }
+        hub.send(tick(5), sysid=2)
+        assert [r.msg.slot for r in receive(vehicles[2], 1)] == [5]
+        assert vehicles[1].poll(0.1) == [] and vehicles[3].poll(0.0) == []
+    finally:
+        for v in vehicles.values():
+            v.close()
+
+
+def test_reply_to_the_address_a_frame_came_from(hub: Link) -> None:
+    with vehicle(hub, 4) as v:
+        v.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        (got,) = receive(hub, 1)
+        hub.send(tick(9), addr=got.peer)
+        assert [r.msg.slot for r in receive(v, 1)] == [9]
+
+
+def test_broadcast_reaches_every_known_system_but_the_excluded(hub: Link) -> None:
+    vehicles = [vehicle(hub, sysid) for sysid in (1, 2, 3)]
+    try:
+        for v in vehicles:
+            v.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        receive(hub, 3)
+        hub.broadcast(tick(2), exclude={3})
+        assert [len(receive(v, 1, timeout=0.3)) for v in vehicles] == [1, 1, 0]
+        assert hub.stats.tx["FORMATION_TICK"] == 2
+    finally:
+        for v in vehicles:
+            v.close()
+
+
+def test_forward_relays_exact_bytes_keeping_the_source(hub: Link) -> None:
+    vehicles = {sysid: vehicle(hub, sysid) for sysid in (1, 2, 3)}
+    try:
+        for v in vehicles.values():
+            v.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        receive(hub, 3)
+        sent = vehicles[1].send(state(7))
+        (got,) = receive(hub, 1)
+        assert hub.forward(got.msg) == 2
+        for sysid in (2, 3):
+            (relayed,) = receive(vehicles[sysid], 1)
+            assert relayed.msg.get_srcSystem() == 1
+            assert bytes(relayed.msg.get_msgbuf()) == sent
+        assert vehicles[1].poll(0.1) == []
+        assert hub.forward(got.msg, sysids=[2]) == 1
+        assert len(receive(vehicles[2], 1)) == 1
+    finally:
+        for v in vehicles.values():
+            v.close()
+
+
+def test_a_restarted_vehicle_is_reached_at_its_new_address(hub: Link) -> None:
+    with vehicle(hub, 5) as old:
+        old.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        receive(hub, 1)
+    with vehicle(hub, 5) as new:
+        new.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        receive(hub, 1)
+        assert hub.address_of(5) == new.local_address
+        assert hub.stats.address_changes == 1
+        hub.send(tick(), sysid=5)
+        assert len(receive(new, 1)) == 1
+
+
+def test_hub_needs_a_destination(hub: Link) -> None:
+    with pytest.raises(UnknownSystemError, match="system 8"):
+        hub.send(tick(), sysid=8)
+    with pytest.raises(LinkError, match="listens"):
+        hub.send(tick())
+
+
+def test_several_frames_in_one_datagram(hub: Link, raw) -> None:
+    raw(pack(tick(1)) + pack(tick(2)) + pack(state()))
+    assert [r.msg.get_type() for r in receive(hub, 3)] == [
+        "FORMATION_TICK",
+        "FORMATION_TICK",
+        "FORMATION_STATE",
+    ]
+
+
+def test_bad_crc_is_counted_and_dropped(hub: Link, raw) -> None:
+    frame = bytearray(pack(tick()))
+    frame[-1] ^= 0xFF
+    raw(bytes(frame))
+    raw(pack(tick(2)))
+    assert [r.msg.slot for r in receive(hub, 1)] == [2]
+    assert hub.stats.malformed == {"bad_crc": 1}
+    assert 9 in hub.peers  # learned from the good frame only
+    assert hub.stats.rx == {"FORMATION_TICK": 1}
+
+
+def test_truncated_frame_never_joins_the_next_datagram(hub: Link, raw) -> None:
+    raw(pack(state())[:-3])
+    raw(pack(tick(3)))
+    assert [r.msg.slot for r in receive(hub, 1)] == [3]
+    assert hub.stats.malformed == {"truncated": 1}
+
+
+def test_junk_before_a_frame_is_skipped(hub: Link, raw) -> None:
+    raw(b"\x00\x11\x22" + pack(tick(4)))
+    assert [r.msg.slot for r in receive(hub, 1)] == [4]
+    assert hub.stats.malformed == {"bad_prefix": 1}
+
+
+def test_unknown_message_id_is_counted_by_id(hub: Link, raw) -> None:
+    raw(frame_with_id(59999))
+    raw(frame_with_id(59999) + pack(tick(6)))
+    assert [r.msg.slot for r in receive(hub, 1)] == [6]
+    assert hub.stats.unknown_msgid == {59999: 2}
+
+
+def test_mavlink1_frames_are_refused(hub: Link, raw) -> None:
+    raw(pack(heartbeat(dialect.MAV_TYPE_GCS), mavlink1=True))
+    settle(hub, lambda: hub.stats.rx_dropped == 1)
+    assert hub.stats.malformed == {"mavlink1": 1}
+    assert hub.peers == {}
+
+
+def test_random_bytes_never_raise_and_every_byte_reaches_the_hook(hub: Link, raw) -> None:
+    seen: list[bytes] = []
+    hub.on_frame = lambda direction, t, peer, data, msg: seen.append(data)
+    rng = random.Random(20240601)
+    sent: list[bytes] = []
+    for _ in range(300):
+        blob = bytearray(rng.randbytes(rng.randrange(0, 300)))
+        if blob and rng.random() < 0.5:
+            blob[0] = rng.choice((0xFD, 0xFE))  # look like a frame start
+        sent.append(bytes(blob))
+    sent.append(pack(tick(77)))
+    for datagram in sent:
+        raw(datagram)
+    got = settle(hub, lambda: hub.stats.rx_datagrams == len(sent))
+    assert [r.msg.slot for r in got] == [77]
+    assert hub.stats.rx_dropped > 100
+    assert b"".join(seen) == b"".join(sent)
+
+
+def test_whitelist_drops_unknown_systems() -> None:
+    with (
+        Link(
+            "udpin:127.0.0.1:0",
+            source_system=GCS_SYSID,
+            source_component=GCS_COMPID,
+            allowed_systems={1},
+        ) as hub,
+        vehicle(hub, 1) as friend,
+        vehicle(hub, 2) as stranger,
+    ):
+        stranger.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        friend.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
+        assert [r.msg.get_srcSystem() for r in receive(hub, 1)] == [1]
+        settle(hub, lambda: hub.stats.unknown_system[2] == 1)
+        assert hub.stats.unknown_system == {2: 1}
+        assert set(hub.peers) == {1}
+
+
+def test_frame_hook_sees_exact_bytes_both_ways(hub: Link, raw) -> None:
+    hub_frames: list[tuple] = []
+    hub.on_frame = lambda *frame: hub_frames.append(frame)
+    with vehicle(hub, 1) as v:
+        v_frames: list[tuple] = []
+        v.on_frame = lambda *frame: v_frames.append(frame)
+        sent = v.send(state(3))
+        bad = b"\xfd\x01\x00"
+        raw(bad)
+        receive(hub, 1)
+        settle(hub, lambda: len(hub_frames) == 2)
+        reply = hub.send(tick(4), sysid=1)
+        receive(v, 1)
+    hub_port = ("127.0.0.1", hub.port)
+    assert [(d, p, b) for d, _, p, b, _ in v_frames] == [
+        ("tx", hub_port, sent),
+        ("rx", hub_port, reply),
+    ]
+    directions = [(d, b, m is None) for d, _, _, b, m in hub_frames]
+    assert ("rx", sent, False) in directions
+    assert ("rx", bad, True) in directions
+    assert directions[-1] == ("tx", reply, False)
+    assert all(isinstance(t, float) for _, t, _, _, _ in hub_frames)
+
+
+def test_sequence_numbers_advance(hub: Link) -> None:
+    with vehicle(hub, 1) as v:
+        seqs = [v.send(tick(i))[4] for i in range(300)]
+    assert seqs[:3] == [0, 1, 2]
+    assert seqs[256] == 0

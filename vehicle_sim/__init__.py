@@ -1,0 +1,1 @@
+"""Simulated vehicles: the follower rule, sensing, the batch simulator and the vehicle process."""

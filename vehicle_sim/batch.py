@@ -1,0 +1,198 @@
+"""The batch simulator: a whole swarm in one process, time slot by time slot.
+
+It executes conversion plans with the follower rule (the same code a vehicle process runs),
+re-planning each forming phase from the positions the swarm actually reached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from gcs.errors import FormationError
+from gcs.formations import Formation
+from gcs.orders import Orders, goals, on_the_wire, orders_for
+from gcs.plan import Phase, form_phase, plan_conversion
+from gcs.scenario import Scenario
+from vehicle_sim.follower_rule import follower_moves
+from vehicle_sim.neighbours import neighbours, sensing_radius
+from vehicle_sim.params import RuleParams
+from vehicle_sim.sensing import sense_goals, sense_neighbours
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """rule: the follower rule's parameters; collision_distance: closer than this counts as a
+    collision; max_slots: a phase not reached by then is given up; hold: slots every vehicle must
+    stay in its innermost ring for the formation to count as reached."""
+
+    rule: RuleParams = field(default_factory=RuleParams)
+    collision_distance: float = 1.0
+    max_slots: int = 3000
+    hold: int = 3
+
+    def __post_init__(self) -> None:
+        if not self.collision_distance >= 0:
+            raise FormationError(f"collision distance must be >= 0, got {self.collision_distance}")
+        if self.max_slots < 1 or self.hold < 1:
+            raise FormationError("max_slots and hold must be at least 1")
+
+
+@dataclass(frozen=True)
+class PhaseReport:
+    """One phase's figures, under the names every report of the project uses."""
+
+    name: str
+    estimated_cost: float
+    practical_cost: float
+    formation_bias: float
+    slots: int
+    min_separation: float
+    collisions: int
+    reached: bool
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class PhaseRun:
+    """A phase's report, trajectory (slots + 1, n, 2), orders and final goals."""
+
+    phase: Phase
+    report: PhaseReport
+    trajectory: np.ndarray
+    orders: Orders
+    final_goals: np.ndarray
+
+
+@dataclass
+class SlotState:
+    """What the simulator tracks across the slots of one phase."""
+
+    positions: np.ndarray
+    path_length: np.ndarray
+    min_separation: float = np.inf
+    collided: set = field(default_factory=set)
+
+
+def vehicle_ids(n: int) -> np.ndarray:
+    """The ids the rule and the noise use: MAVLink system ids 1..n."""
+    return np.arange(1, n + 1)
+
+
+def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimParams) -> bool:
+    """Advance the swarm by one slot; returns whether every vehicle was in its innermost ring."""
+    positions, rule = state.positions, params.rule
+    ids = vehicle_ids(len(positions))
+    relayed = on_the_wire(positions)
+    to_goal = goals(orders, relayed) - positions
+    index, present = neighbours(relayed, sensing_radius(rule))
+    _track_separation(state, positions[index] - positions[:, None, :], index, present, params)
+    to_neighbours = relayed[index] - positions[:, None, :]
+    sensed_goal = sense_goals(ids, to_goal, slot, seed, rule)
+    sensed = sense_neighbours(ids, ids[index], to_neighbours, slot, seed, rule)
+    moves, arrived = follower_moves(ids, sensed_goal, sensed, ids[index], present, rule)
+    state.positions = positions + moves
+    state.path_length += np.hypot(moves[:, 0], moves[:, 1])
+    return bool(arrived.all())
+
+
+def _track_separation(state: SlotState, true_offsets, index, present, params: SimParams) -> None:
+    """Smallest true distance so far, and the pairs that came closer than the collision distance."""
+    collision = params.collision_distance
+    gap = np.where(present, np.linalg.norm(true_offsets, axis=-1), np.inf)
+    if gap.size:
+        state.min_separation = min(state.min_separation, float(gap.min()))
+    for i, j in zip(*np.nonzero(gap < collision), strict=True):
+        state.collided.add((min(i, index[i, j]), max(i, index[i, j])))
+
+
+def run_phase(
+    positions: np.ndarray,
+    phase: Phase,
+    formation: Formation,
+    params: SimParams,
+    seed: int,
+    first_slot: int = 0,
+) -> PhaseRun:
+    """Run one phase's orders until the formation is reached or max_slots."""
+    orders = orders_for(phase, formation, on_the_wire(positions))
+    state = SlotState(np.array(positions, dtype=float), np.zeros(len(positions)))
+    trajectory = [state.positions]
+    calm = 0
+    for slot in range(first_slot, first_slot + params.max_slots):
+        calm = calm + 1 if step(state, orders, slot, seed, params) else 0
+        trajectory.append(state.positions)
+        if calm >= params.hold:
+            break
+    final = state.positions
+    final_goals = goals(orders, final)
+    if not np.isfinite(state.min_separation):
+        state.min_separation = _exact_min_separation(final)
+    report = PhaseReport(
+        name=phase.name,
+        estimated_cost=float(phase.estimated_cost),
+        practical_cost=float(np.sum(state.path_length**2)),
+        formation_bias=float(np.mean(np.linalg.norm(final - final_goals, axis=1))),  # eq 13, 14
+        slots=len(trajectory) - 1,
+        min_separation=float(state.min_separation),
+        collisions=len(state.collided),
+        reached=calm >= params.hold,
+    )
+    return PhaseRun(phase, report, np.array(trajectory), orders, final_goals)
+
+
+def _exact_min_separation(positions: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    if len(positions) < 2:
+        return float("inf")
+    distance, _ = cKDTree(positions).query(positions, k=2)
+    return float(distance[:, 1].min())
+
+
+def simulate_conversion(
+    start,
+    formation: Formation,
+    mode: str = "center",
+    center=None,
+    leader: int | None = None,
+    d0: float | None = None,
+    params: SimParams | None = None,
+    seed: int = 0,
+    first_slot: int = 0,
+) -> list[PhaseRun]:
+    """Plan a conversion and fly it: an approach phase as planned, every forming phase re-planned
+    from the positions reached (as the paper's GCS does once the swarm is near). The GCS plans
+    from positions as reported over the link."""
+    params = params or SimParams()
+    positions = np.asarray(start, dtype=float)
+    plan = plan_conversion(on_the_wire(positions), formation, mode, center, leader, d0)
+    slot, runs = first_slot, []
+    for phase in plan.phases:
+        if phase.kind != "approach":
+            reported = on_the_wire(positions)
+            phase = form_phase(reported, formation, phase.kind, center=center, leader=leader)
+        run = run_phase(positions, phase, formation, params, seed, slot)
+        runs.append(run)
+        positions, slot = run.trajectory[-1], slot + run.report.slots
+    return runs
+
+
+def simulate_scenario(
+    start, scenario: Scenario, params: SimParams | None = None, seed: int = 0
+) -> list[PhaseRun]:
+    """Fly every step of a scenario in turn, each from where the last one ended."""
+    positions, slot, runs = np.asarray(start, dtype=float), 0, []
+    for step_ in scenario.steps:
+        formation = scenario.formation(step_)
+        center = None if step_.center is None else np.array(step_.center)
+        new = simulate_conversion(
+            positions, formation, step_.mode, center, step_.leader, step_.d0, params, seed, slot
+        )
+        runs.extend(new)
+        positions = new[-1].trajectory[-1]
+        slot += sum(run.report.slots for run in new)
+    return runs

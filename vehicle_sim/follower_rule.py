@@ -1,0 +1,84 @@
+"""The follower rule: one time slot of the paper's polar-partition strategy (section IV).
+
+Pure and vectorised over vehicles: the batch simulator calls it for the whole swarm, a vehicle
+process for itself (m = 1). What the paper leaves open, decided here (docs/follower-rule.md):
+
+- Regions: n_r rings of width R/n_r and n_theta sectors of 2 pi/n_theta around the goal
+  (eq 8-10, with n_r rings so that b = log2 n_r, eq 22). The robot knows only its region.
+- Inside R_m, moving from region R_hj to R_(h-1)j is a step between the two regions' centres:
+  one ring width toward the goal along the sector's central direction (eq 11). In the innermost
+  ring it stops (eq 12). Outside R_m it heads straight at its goal at U_max.
+- The detours are the steps to the centres of R_h(j+1), then R_h(j-1) (outside R_m: a step of
+  U_max around the goal either way); every step is cut to at most U_max.
+- A step is unsafe when it ends within `safety` of a neighbour's sensed position, or within
+  `safety + U_max` of a neighbour with a lower id: that one has the right of way and may itself
+  move up to U_max. If all three steps are unsafe the robot waits. So a pair never ends a slot
+  closer than `safety` (up to sensing error) whoever moves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vehicle_sim.params import RuleParams
+
+
+def _rotate(vectors: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    x, y = vectors[..., 0], vectors[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+def _cap(steps: np.ndarray, u_max: float) -> np.ndarray:
+    """Steps longer than U_max shortened to U_max, direction kept."""
+    length = np.linalg.norm(steps, axis=-1, keepdims=True)
+    return steps * np.minimum(1.0, u_max / np.maximum(length, 1e-300))
+
+
+def candidate_steps(to_goal: np.ndarray, params: RuleParams) -> tuple[np.ndarray, np.ndarray]:
+    """The preferred step and the two detours (m, 3, 2), and whether each robot has arrived."""
+    distance = np.hypot(to_goal[:, 0], to_goal[:, 1])
+    width, width_angle = params.ring_width, 2 * np.pi / params.sectors
+    ring = np.floor(distance / width)
+    away = np.arctan2(-to_goal[:, 1], -to_goal[:, 0])  # the robot's bearing seen from the goal
+    sector = np.floor(np.mod(away, 2 * np.pi) / width_angle)
+    middle = (sector + 0.5) * width_angle
+    centre = np.stack([np.cos(middle), np.sin(middle)], axis=-1) * (ring + 0.5)[:, None] * width
+    inside = np.stack(
+        [
+            -centre / (ring + 0.5)[:, None],
+            _rotate(centre, width_angle) - centre,
+            _rotate(centre, -width_angle) - centre,
+        ],
+        axis=1,
+    )
+    heading = to_goal / np.maximum(distance, 1e-300)[:, None]
+    outside = params.u_max * np.stack(
+        [heading, _rotate(heading, -np.pi / 2), _rotate(heading, np.pi / 2)], axis=1
+    )
+    steps = np.where((distance < params.radius)[:, None, None], inside, outside)
+    return _cap(steps, params.u_max), ring == 0
+
+
+def follower_moves(
+    ids: np.ndarray,
+    to_goal: np.ndarray,
+    to_neighbours: np.ndarray,
+    neighbour_ids: np.ndarray,
+    present: np.ndarray,
+    params: RuleParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every robot's move for one slot, and whether it has arrived (innermost ring).
+
+    ids (m,); to_goal (m, 2): sensed vector to the goal; to_neighbours (m, k, 2): sensed vectors
+    to neighbours with ids neighbour_ids (m, k); present (m, k) marks real neighbours (padding
+    is False).
+    """
+    steps, arrived = candidate_steps(to_goal, params)
+    margin = params.safety + np.where(neighbour_ids < np.asarray(ids)[:, None], params.u_max, 0.0)
+    gap = np.linalg.norm(steps[:, :, None, :] - to_neighbours[:, None, :, :], axis=-1)
+    unsafe = ((gap < margin[:, None, :]) & present[:, None, :]).any(axis=2)
+    choice = np.argmin(unsafe, axis=1)
+    safe = ~unsafe[np.arange(len(steps)), choice]
+    moves = steps[np.arange(len(steps)), choice] * (safe & ~arrived)[:, None]
+    return moves, arrived
