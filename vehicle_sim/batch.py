@@ -15,10 +15,9 @@ from gcs.formations import Formation
 from gcs.orders import Orders, goals, on_the_wire, orders_for
 from gcs.plan import Phase, form_phase, plan_conversion
 from gcs.scenario import Scenario
-from vehicle_sim.follower_rule import follower_moves
+from vehicle_sim.follower_rule import slot_moves
 from vehicle_sim.neighbours import neighbours, sensing_radius
 from vehicle_sim.params import RuleParams
-from vehicle_sim.sensing import sense_goals, sense_neighbours
 
 
 @dataclass(frozen=True)
@@ -87,13 +86,12 @@ def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimPara
     positions, rule = state.positions, params.rule
     ids = vehicle_ids(len(positions))
     relayed = on_the_wire(positions)
-    to_goal = goals(orders, relayed) - positions
     index, present = neighbours(relayed, sensing_radius(rule))
     _track_separation(state, positions[index] - positions[:, None, :], index, present, params)
-    to_neighbours = relayed[index] - positions[:, None, :]
-    sensed_goal = sense_goals(ids, to_goal, slot, seed, rule)
-    sensed = sense_neighbours(ids, ids[index], to_neighbours, slot, seed, rule)
-    moves, arrived = follower_moves(ids, sensed_goal, sensed, ids[index], present, rule)
+    current_goals = goals(orders, relayed)
+    moves, arrived = slot_moves(
+        ids, positions, current_goals, ids[index], relayed[index], present, slot, seed, rule
+    )
     state.positions = positions + moves
     state.path_length += np.hypot(moves[:, 0], moves[:, 1])
     return bool(arrived.all())

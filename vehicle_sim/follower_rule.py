@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from vehicle_sim.params import RuleParams
+from vehicle_sim.sensing import sense_goals, sense_neighbours
 
 
 def _rotate(vectors: np.ndarray, angle: float) -> np.ndarray:
@@ -82,3 +83,27 @@ def follower_moves(
     safe = ~unsafe[np.arange(len(steps)), choice]
     moves = steps[np.arange(len(steps)), choice] * (safe & ~arrived)[:, None]
     return moves, arrived
+
+
+def slot_moves(
+    ids: np.ndarray,
+    positions: np.ndarray,
+    goals: np.ndarray,
+    neighbour_ids: np.ndarray,
+    neighbour_positions: np.ndarray,
+    present: np.ndarray,
+    slot: int,
+    seed: int,
+    params: RuleParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One time slot for m vehicles: sense goal and neighbours with noise, then the rule.
+
+    positions (m, 2): the vehicles' own positions; goals (m, 2): their true current goals;
+    neighbour_positions (m, k, 2) with neighbour_ids and present as in `follower_moves`, as the
+    vehicles know them. The batch simulator passes the whole swarm, a vehicle process itself.
+    """
+    to_goal = goals - positions
+    to_neighbours = neighbour_positions - positions[:, None, :]
+    sensed_goal = sense_goals(ids, to_goal, slot, seed, params)
+    sensed = sense_neighbours(ids, neighbour_ids, to_neighbours, slot, seed, params)
+    return follower_moves(ids, sensed_goal, sensed, neighbour_ids, present, params)
