@@ -1,0 +1,84 @@
+"""Safety of the follower rule, measured: random trials at the paper's defaults.
+
+Square with a leader and circle with a center, 15 vehicles from random starts (300 x 300),
+R = 300, b = 7, S = 28800, sigma = 1, bearing noise 0.05. Prints collisions, the minimum
+separation, the reached fraction and the practical / estimated cost ratio per case.
+Run: python benchmarks/safety.py [--trials 1000] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from gcs import formations
+from gcs.positions import random_start
+from gcs.tables import format_table
+from vehicle_sim.batch import SimParams, simulate_conversion
+
+CASES = {"square (leader)": ("square", "leader"), "circle (center)": ("circle", "center")}
+
+
+def trial(case: str, seed: int) -> tuple:
+    shape, mode = CASES[case]
+    formation = formations.make(shape, 15, 28800.0)
+    (run,) = simulate_conversion(random_start(15, seed), formation, mode, seed=seed)
+    r = run.report
+    return r.collisions, r.min_separation, r.reached, r.practical_cost / r.estimated_cost, r.slots
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--trials", type=int, default=1000)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    rows = []
+    started = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        for case in CASES:
+            results = []
+            seeds = range(args.trials)
+            for done, result in enumerate(pool.map(trial, [case] * args.trials, seeds), 1):
+                results.append(result)
+                if done % 50 == 0 or done == args.trials:
+                    print(f"\r{case}: {done}/{args.trials}", end="", file=sys.stderr, flush=True)
+            print(file=sys.stderr)
+            collisions, separation, reached, ratio, slots = np.array(results, dtype=float).T
+            rows.append(
+                [
+                    case,
+                    args.trials,
+                    int(collisions.sum()),
+                    int((collisions > 0).sum()),
+                    float(separation.min()),
+                    float(reached.mean()),
+                    float(ratio.mean()),
+                    float(ratio.max()),
+                    float(slots.mean()),
+                ]
+            )
+    headers = [
+        "case",
+        "trials",
+        "collisions",
+        "trials with one",
+        "min separation",
+        "reached",
+        "practical/estimated",
+        "worst ratio",
+        "mean slots",
+    ]
+    print(format_table(headers, rows))
+    params = SimParams()
+    print(
+        f"collision distance {params.collision_distance} m, safety distance "
+        f"{params.rule.safety} m; wall time {time.perf_counter() - started:.1f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()
