@@ -6,7 +6,7 @@ re-planning each forming phase from the positions the swarm actually reached.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -53,6 +53,9 @@ class PhaseReport:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+REPORT_NAMES = tuple(f.name for f in fields(PhaseReport) if f.name != "name")
 
 
 @dataclass

@@ -12,17 +12,7 @@ from gcs.commands.options import (
     sim_params,
 )
 from gcs.tables import format_table
-from vehicle_sim.batch import simulate_conversion
-
-REPORT_FIELDS = (
-    "estimated_cost",
-    "practical_cost",
-    "formation_bias",
-    "slots",
-    "min_separation",
-    "collisions",
-    "reached",
-)
+from vehicle_sim.batch import REPORT_NAMES, simulate_conversion
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -45,8 +35,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary(reports) | {"phases": [r.as_dict() for r in reports]}))
     else:
-        rows = [[r.name] + [getattr(r, f) for f in REPORT_FIELDS] for r in reports]
-        print(format_table(["phase", *REPORT_FIELDS], rows))
+        rows = [[r.name] + [getattr(r, f) for f in REPORT_NAMES] for r in reports]
+        print(format_table(["phase", *REPORT_NAMES], rows))
     if args.plot:
         from gcs.plots import plot_runs
 
