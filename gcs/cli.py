@@ -6,10 +6,10 @@ import argparse
 import re
 import sys
 
-from gcs.commands import plan, simulate
+from gcs.commands import experiment, plan, simulate
 from gcs.errors import FormationError
 
-COMMANDS = (plan, simulate)
+COMMANDS = (plan, simulate, experiment)
 
 
 class Parser(argparse.ArgumentParser):

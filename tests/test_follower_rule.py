@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from gcs.errors import FormationError
 from vehicle_sim import noise
-from vehicle_sim.follower_rule import candidate_steps, follower_moves
+from vehicle_sim.follower_rule import candidate_steps, follower_moves, holds
 from vehicle_sim.params import RuleParams
 from vehicle_sim.sensing import sense, sense_goals
 
@@ -159,3 +159,25 @@ def test_noise_is_keyed_not_ordered():
 def test_nonsense_parameters_are_refused(change, message):
     with pytest.raises(FormationError, match=message):
         RuleParams(**change)
+
+
+def test_held_robots_stay_put_and_count_as_arrived():
+    far = np.array([[0.0, -50.0], [0.0, -50.0]])
+    moves, arrived = follower_moves(
+        np.array([1, 2]),
+        far,
+        np.zeros((2, 0, 2)),
+        np.zeros((2, 0), dtype=int),
+        np.zeros((2, 0), dtype=bool),
+        RULE,
+        held=np.array([True, False]),
+    )
+    assert (moves[0] == 0).all() and arrived[0]
+    assert np.linalg.norm(moves[1]) > 0 and not arrived[1]
+
+
+def test_only_the_latching_rule_holds_and_only_fixed_goals():
+    arrived = np.array([True, True, False])
+    fixed = np.array([True, False, True])
+    assert holds(arrived, fixed, RuleParams(latch=True)).tolist() == [True, False, False]
+    assert not holds(arrived, fixed, RULE).any()

@@ -15,7 +15,7 @@ from gcs.formations import Formation
 from gcs.orders import Orders, goals, on_the_wire, orders_for
 from gcs.plan import Phase, form_phase, plan_conversion
 from gcs.scenario import Scenario
-from vehicle_sim.follower_rule import slot_moves
+from vehicle_sim.follower_rule import holds, slot_moves
 from vehicle_sim.neighbours import neighbours, sensing_radius
 from vehicle_sim.params import RuleParams
 
@@ -75,6 +75,7 @@ class SlotState:
 
     positions: np.ndarray
     path_length: np.ndarray
+    held: np.ndarray | None = None
     min_separation: float = np.inf
     collided: set = field(default_factory=set)
 
@@ -93,8 +94,18 @@ def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimPara
     _track_separation(state, positions[index] - positions[:, None, :], index, present, params)
     current_goals = goals(orders, relayed)
     moves, arrived = slot_moves(
-        ids, positions, current_goals, ids[index], relayed[index], present, slot, seed, rule
+        ids,
+        positions,
+        current_goals,
+        ids[index],
+        relayed[index],
+        present,
+        slot,
+        seed,
+        rule,
+        state.held,
     )
+    state.held = holds(arrived, orders.reference < 0, rule)
     state.positions = positions + moves
     state.path_length += np.hypot(moves[:, 0], moves[:, 1])
     return bool(arrived.all())

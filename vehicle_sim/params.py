@@ -17,7 +17,10 @@ class RuleParams:
     one time slot; safety: a move is unsafe when it ends closer than this to another vehicle
     (plus u_max to a vehicle with the right of way, which may move too); measurements: n, the
     distance samples per slot; sigma: their standard deviation (eq 20, 21); bearing_sigma: the
-    bearing samples' standard deviation (radians); l0: the prior's radius for the bound (eq 18).
+    bearing samples' standard deviation (radians); l0: the prior's radius for the bound (eq 18);
+    latch: a vehicle with a fixed goal stops for good once it senses itself in the innermost ring
+    (eq 12 taken literally, the paper's model of the bias); without it, it keeps sensing and
+    steps back in if a later estimate puts it outside (lower bias).
     """
 
     radius: float = 300.0
@@ -29,6 +32,7 @@ class RuleParams:
     sigma: float = 1.0
     bearing_sigma: float = 0.05
     l0: float = 120.0
+    latch: bool = False
 
     def __post_init__(self) -> None:
         checks = [

@@ -78,6 +78,9 @@ def add_rule_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--sigma", type=float, default=rule.sigma, help="range noise std")
     group.add_argument("--bearing-sigma", type=float, default=rule.bearing_sigma)
     group.add_argument("--l0", type=float, default=rule.l0, help="prior radius of the bound")
+    group.add_argument(
+        "--latch", action="store_true", help="stop for good in the innermost ring (eq 12 literally)"
+    )
     sim = SimParams()
     group.add_argument("--collision-distance", type=float, default=sim.collision_distance)
     group.add_argument("--max-slots", type=int, default=sim.max_slots)
@@ -96,5 +99,6 @@ def sim_params(args: argparse.Namespace) -> SimParams:
         sigma=args.sigma,
         bearing_sigma=args.bearing_sigma,
         l0=args.l0,
+        latch=args.latch,
     )
     return SimParams(rule, args.collision_distance, args.max_slots)
