@@ -6,10 +6,10 @@ import argparse
 import re
 import sys
 
-from gcs.commands import experiment, plan, simulate
+from gcs.commands import experiment, plan, replay, simulate
 from gcs.errors import FormationError
 
-COMMANDS = (plan, simulate, experiment)
+COMMANDS = (plan, simulate, experiment, replay)
 
 
 class Parser(argparse.ArgumentParser):

@@ -1,0 +1,1 @@
+"""Recording a GCS run to MCAP (Recorder) and reading it back (read_recording)."""

@@ -1,0 +1,89 @@
+"""What a recording says about its run: command line, parameters, seed, versions, dialect."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import platform
+import re
+import shlex
+from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+from protocol.mavlink import dialect
+
+DIALECT_XML = Path(dialect.__file__).resolve().parents[1] / f"{dialect.DIALECT}.xml"
+"""protocol/formation.xml (the generated module is protocol/generated/formation.py)."""
+_INCLUDE = re.compile(rb"<include>\s*([^<\s]+)\s*</include>")
+
+
+def dialect_files(xml: Path = DIALECT_XML) -> list[Path]:
+    """The dialect's XML followed by its includes, depth first, each once."""
+    files: list[Path] = []
+
+    def visit(path: Path) -> None:
+        if path in files:
+            return
+        files.append(path)
+        for name in _INCLUDE.findall(path.read_bytes()):
+            visit(path.parent / name.decode())
+
+    visit(xml)
+    return files
+
+
+def _sha256(paths: Sequence[Path]) -> str:
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _version(package: str) -> str:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def jsonable(value: object) -> object:
+    """value with numpy scalars and arrays as lists and numbers, and non-finite floats as the
+    strings "inf", "-inf", "nan" (JSON has no such numbers)."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if hasattr(value, "tolist"):
+        return jsonable(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    return str(value)
+
+
+def run_metadata(
+    command_line: Sequence[str], parameters: Mapping[str, object], seed: int | None
+) -> dict[str, str]:
+    """The "formation" metadata record (MCAP metadata values are strings)."""
+    files = dialect_files()
+    version = re.search(rb"<version>\s*(\d+)\s*</version>", files[0].read_bytes())
+    return {
+        "command_line": shlex.join(command_line),
+        "parameters": json.dumps(jsonable(parameters), sort_keys=True),
+        "seed": "" if seed is None else str(seed),
+        "started_utc": datetime.now(UTC).isoformat(timespec="milliseconds"),
+        "formation_gcs_version": _version("formation-gcs"),
+        "pymavlink_version": _version("pymavlink"),
+        "mcap_version": _version("mcap"),
+        "python_version": platform.python_version(),
+        "dialect": dialect.DIALECT,
+        "dialect_version": version.group(1).decode() if version else "",
+        "dialect_xml_sha256": _sha256(files[:1]),
+        "dialect_includes": " ".join(path.name for path in files[1:]),
+        "dialect_includes_sha256": _sha256(files[1:]),
+        "wire_protocol": dialect.WIRE_PROTOCOL_VERSION,
+    }

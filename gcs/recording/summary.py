@@ -1,0 +1,195 @@
+"""The summary of a recording: duration, vehicles, phases with their figures, frame counts."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+from gcs.recording.reader import Event, Recording
+from gcs.recording.wire import RawFrame
+from gcs.tables import format_table
+from protocol.mavlink import dialect, is_vehicle_sysid
+
+REPORT_FIELDS = (
+    "estimated_cost",
+    "practical_cost",
+    "formation_bias",
+    "slots",
+    "min_separation",
+    "collisions",
+    "reached",
+)
+"""vehicle_sim.batch.PhaseReport's figures, shown when phase_finished events carry them."""
+SYSTEM_KEYS = ("system", "sysid", "system_id")
+"""Where vehicle_found and vehicle_lost events may put the vehicle's system id."""
+
+
+@dataclass
+class PhaseSpan:
+    """A phase from its phase_started to its phase_finished event (either may be missing)."""
+
+    name: str
+    start_ns: int | None = None
+    end_ns: int | None = None
+    figures: dict = field(default_factory=dict)
+
+
+def phases(events: list[Event]) -> list[PhaseSpan]:
+    """Phases in order of their first event, matched by phase number (else name)."""
+    spans: list[PhaseSpan] = []
+    running: dict[object, PhaseSpan] = {}
+    for event in events:
+        if event.kind not in ("phase_started", "phase_finished"):
+            continue
+        key = event.data.get("phase", event.data.get("name"))
+        span = running.get(key)
+        if event.kind == "phase_started" or span is None:
+            span = PhaseSpan(str(event.data.get("name", f"phase {key}")))
+            spans.append(span)
+            running[key] = span
+        if event.kind == "phase_started":
+            span.start_ns = event.time_ns
+        else:
+            span.end_ns, span.figures = event.time_ns, event.data
+            del running[key]
+    return spans
+
+
+def frame_type(data: bytes) -> str:
+    """The message type a frame's header names, or what is wrong with the frame."""
+    if len(data) >= 10 and data[0] == dialect.PROTOCOL_MARKER_V2:
+        msgid = int.from_bytes(data[7:10], "little")
+        cls = dialect.mavlink_map.get(msgid)
+        return cls.msgname if cls else f"unknown id {msgid}"
+    if len(data) >= 6 and data[0] == dialect.PROTOCOL_MARKER_V1:
+        return f"MAVLink 1 (id {data[5]})"
+    return f"not MAVLink (first byte 0x{data[0]:02x})" if data else "empty"
+
+
+def frame_counts(frames: list[RawFrame]) -> list[list]:
+    """Per message type: frames received and accepted, datagrams sent (relays included)."""
+    received = Counter(frame_type(f.data) for f in frames if not f.tx and not f.dropped)
+    sent = Counter(frame_type(f.data) for f in frames if f.tx)
+    return [[name, received[name], sent[name]] for name in sorted(received | sent)]
+
+
+def refused_counts(frames: list[RawFrame]) -> list[list]:
+    """Frames the link dropped, by what their header says and where they came from."""
+    refused = Counter((frame_type(f.data), f"{f.peer[0]}:{f.peer[1]}") for f in frames if f.dropped)
+    return [[what, peer, n] for (what, peer), n in sorted(refused.items())]
+
+
+def vehicle_rows(recording: Recording) -> list[list]:
+    """Per vehicle system id heard: first and last frame (s), frames, found and lost events."""
+    seen: dict[int, list] = {}
+    for frame in recording.frames:
+        if frame.tx or frame.dropped or not is_vehicle_sysid(frame.data[5]):
+            continue
+        row = seen.get(frame.data[5])
+        if row is None:
+            seen[frame.data[5]] = [frame.time_ns, frame.time_ns, 1]
+        else:
+            row[1], row[2] = frame.time_ns, row[2] + 1
+    events = Counter(
+        (e.kind, _system(e.data))
+        for e in recording.events
+        if e.kind in ("vehicle_found", "vehicle_lost")
+    )
+    return [
+        [
+            s,
+            _seconds(recording, first),
+            _seconds(recording, last),
+            count,
+            events["vehicle_found", s],
+            events["vehicle_lost", s],
+        ]
+        for s, (first, last, count) in sorted(seen.items())
+    ]
+
+
+def _system(data: dict) -> object:
+    """The system id a vehicle event is about."""
+    return next((data[k] for k in SYSTEM_KEYS if k in data), None)
+
+
+def _seconds(recording: Recording, time_ns: int | None) -> float | str:
+    return "-" if time_ns is None else round((time_ns - recording.start_ns) / 1e9, 3)
+
+
+def overlapping(spans: list[PhaseSpan], low: int, high: int) -> list[PhaseSpan]:
+    """The spans that overlap the times low..high (ns)."""
+    return [
+        s
+        for s in spans
+        if (s.start_ns is None or s.start_ns <= high) and (s.end_ns is None or s.end_ns >= low)
+    ]
+
+
+def phase_rows(recording: Recording, spans: list[PhaseSpan]) -> tuple[list[str], list[list]]:
+    shown = [f for f in REPORT_FIELDS if any(f in span.figures for span in spans)]
+    headers = ["phase", "start (s)", "end (s)", *shown]
+    rows = [
+        [span.name, _seconds(recording, span.start_ns), _seconds(recording, span.end_ns)]
+        + [span.figures.get(f, "-") for f in shown]
+        for span in spans
+    ]
+    return headers, rows
+
+
+def summary(
+    recording: Recording,
+    spans: list[PhaseSpan],
+    window: tuple[float | None, float | None] = (None, None),
+) -> str:
+    """The summary as text: a few lines about the run, then tables; spans: the phases shown."""
+    meta = recording.metadata
+    started = datetime.fromtimestamp(recording.start_ns / 1e9, UTC)
+    state = "finished" if recording.finished else "not finished"
+    lines = [f"recording: {recording.path} ({state})"]
+    if recording.end_ns:
+        lines.append(
+            f"started: {started:%Y-%m-%d %H:%M:%S} UTC, duration {recording.duration_s:.3f} s"
+        )
+    else:
+        lines.append("no messages")
+    if window != (None, None):
+        low, high = window
+        lines.append(f"window: {low or 0:g} s to {'end' if high is None else f'{high:g} s'}")
+    if meta:
+        lines += [
+            f"command line: {meta.get('command_line', '')}",
+            f"seed: {meta.get('seed') or '-'}, parameters: {meta.get('parameters', '{}')}",
+            f"versions: formation-gcs {meta.get('formation_gcs_version')}, pymavlink "
+            f"{meta.get('pymavlink_version')}, dialect {meta.get('dialect')} "
+            f"(version {meta.get('dialect_version')}, "
+            f"xml sha256 {meta.get('dialect_xml_sha256', '')[:12]})",
+        ]
+    if recording.link:
+        lines.append(f"link: {recording.link}")
+    vehicles = vehicle_rows(recording)
+    lines += ["", f"vehicles: {len(vehicles)}"]
+    if vehicles:
+        headers = ["system", "first (s)", "last (s)", "frames", "found", "lost"]
+        lines.append(format_table(headers, vehicles))
+    headers, rows = phase_rows(recording, spans)
+    lines += ["", f"phases: {len(rows)}"]
+    if rows:
+        lines.append(format_table(headers, rows))
+    frames = recording.frames
+    received = sum(not f.tx and not f.dropped for f in frames)
+    sent = sum(f.tx for f in frames)
+    refused = refused_counts(frames)
+    lines += [
+        "",
+        f"frames: {len(frames)} (received {received}, sent {sent}, refused "
+        f"{sum(row[-1] for row in refused)})",
+    ]
+    if received or sent:
+        lines.append(format_table(["type", "received", "sent"], frame_counts(frames)))
+    if refused:
+        lines += ["", "refused frames:", format_table(["header says", "from", "frames"], refused)]
+    kinds = Counter(e.kind for e in recording.events)
+    lines += ["", "events: " + (", ".join(f"{k} {n}" for k, n in kinds.items()) or "none")]
+    return "\n".join(lines)

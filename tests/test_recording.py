@@ -1,0 +1,328 @@
+"""The recorder on real loopback links, read back with the mcap package's reader and ours."""
+
+import hashlib
+import json
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from gcs.errors import FormationError
+from gcs.recording import foxglove, schemas
+from gcs.recording.decoded import Decoder
+from gcs.recording.reader import read_recording
+from gcs.recording.recorder import Recorder, log_path
+from gcs.recording.wire import RAW_TOPIC, parse_entries
+from protocol.link import Link
+from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
+from protocol.messages import heartbeat
+
+SYSIDS = (1, 2, 3)
+SLOTS = 6
+GARBAGE = b"\xfd\x05not a frame at all"
+SCENE_ENTITY_FIELDS = {
+    "timestamp",
+    "frame_id",
+    "id",
+    "lifetime",
+    "frame_locked",
+    "metadata",
+    "arrows",
+    "cubes",
+    "spheres",
+    "cylinders",
+    "lines",
+    "triangles",
+    "texts",
+    "models",
+}
+"""foxglove.SceneEntity's fields (github.com/foxglove/schemas, SceneEntity)."""
+
+
+@dataclass
+class Run:
+    path: Path
+    seen: list[tuple]
+    """Every on_frame call: (direction, time_s, peer, raw, dropped)."""
+    states_sent: dict[int, int]
+
+
+def poll_until(link: Link, done, timeout: float = 3.0) -> list:
+    got: list = []
+    deadline = time.monotonic() + timeout
+    while not done(got) and time.monotonic() < deadline:
+        got += link.poll(0.05)
+    return got
+
+
+def fly(path: Path) -> Run:
+    """A hub and three vehicles: states relayed, ticks broadcast, goals sent, one bad datagram."""
+    recorder = Recorder(
+        path,
+        command_line=["formation", "fly", "--seed", "5"],
+        parameters={"vehicles": 3, "radius": 2.5},
+        seed=5,
+        link="udpin:hub",
+    )
+    seen: list[tuple] = []
+
+    def hook(direction, time_s, peer, raw, msg) -> None:
+        seen.append((direction, time_s, peer, raw, msg is None))
+        recorder.frame(direction, time_s, peer, raw, msg)
+
+    hub = Link(
+        "udpin:127.0.0.1:0", source_system=GCS_SYSID, source_component=GCS_COMPID, on_frame=hook
+    )
+    vehicles = {
+        s: Link(f"udpout:127.0.0.1:{hub.port}", source_system=s, source_component=VEHICLE_COMPID)
+        for s in SYSIDS
+    }
+    garbage = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for v in vehicles.values():
+            v.send(heartbeat(dialect.MAV_TYPE_QUADROTOR))
+        poll_until(hub, lambda got: len(got) >= len(SYSIDS))
+        recorder.event(time.time(), "phase_started", {"name": "form", "phase": 1})
+        for s in SYSIDS:
+            hub.send(dialect.MAVLink_formation_follow_message(s, 1, 1, 0, s, -s), sysid=s)
+        garbage.sendto(GARBAGE, ("127.0.0.1", hub.port))
+        for k in range(SLOTS):
+            for s, v in vehicles.items():
+                v.send(dialect.MAVLink_formation_state_message(k, 1, s, k, s, k + 1, 1))
+            for r in poll_until(hub, lambda got: len(got) >= len(SYSIDS)):
+                hub.forward(r.msg)
+            hub.broadcast(dialect.MAVLink_formation_tick_message(k, 1))
+            positions = {s: (float(s), float(k)) for s in SYSIDS}
+            goals = {s: (float(s), -float(s)) for s in SYSIDS}
+            recorder.scene(time.time(), positions, goals, list(goals.values()), {2: 1, 3: 1})
+        report = {"name": "form", "phase": 1, "practical_cost": 4.5, "min_separation": float("inf")}
+        recorder.event(time.time(), "phase_finished", report)
+        recorder.event(time.time(), "vehicle_lost", {"system": 3})
+    finally:
+        recorder.close()
+        for link in (hub, *vehicles.values()):
+            link.close()
+        garbage.close()
+    return Run(path, seen, {s: SLOTS for s in SYSIDS})
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Run:
+    return fly(tmp_path_factory.mktemp("recording") / "run.mcap")
+
+
+def messages(path: Path, topics=None) -> list:
+    """(schema, channel, message) of every message, by the mcap package's own reader."""
+    with open(path, "rb") as file:
+        return list(make_reader(file).iter_messages(topics=topics, log_time_order=False))
+
+
+def test_the_raw_channel_holds_every_frame_byte_for_byte(run: Run) -> None:
+    raw = messages(run.path, [RAW_TOPIC])
+    peers: dict = {}
+    frames: list = []
+    for _, _, message in raw:
+        entries = parse_entries(message.data, peers)
+        assert message.log_time == message.publish_time == entries[0].time_ns
+        assert message.sequence == len(frames)  # the index of its first frame
+        frames += entries
+    assert [(f.time_ns, f.tx, f.dropped, f.peer, f.data) for f in frames] == [
+        (int(time_s * 1e9), direction == "tx", dropped, peer, data)
+        for direction, time_s, peer, data, dropped in run.seen
+    ]
+    schema, channel, _ = raw[0]
+    assert channel.message_encoding == schema.name == schema.encoding == "mavlink.raw"
+    assert channel.metadata == {"link": "udpin:hub", "dialect": "formation"}
+    ours = read_recording(run.path)
+    assert ours.finished and not ours.problems
+    assert ours.frames == frames
+    assert b"".join(f.data for f in ours.frames if f.dropped) == GARBAGE
+
+
+def test_the_summary_section_indexes_every_channel(run: Run) -> None:
+    with open(run.path, "rb") as file:
+        summary = make_reader(file).get_summary()
+    assert summary is not None and summary.chunk_indexes and summary.statistics
+    counts = {
+        channel.topic: summary.statistics.channel_message_counts[channel.id]
+        for channel in summary.channels.values()
+    }
+    assert 0 < counts[RAW_TOPIC] < len(run.seen)  # several frames per raw message
+    assert counts["/scene"] == counts["/formation/scene"] == SLOTS
+    assert counts["/events"] == counts["/log"] == 3
+
+
+def test_decoded_channels_hold_each_frame_once_as_json_of_its_dialect_schema(run: Run) -> None:
+    decoded = [m for m in messages(run.path) if m[1].message_encoding == "json"]
+    by_topic: dict[str, list] = {}
+    for schema, channel, message in decoded:
+        by_topic.setdefault(channel.topic, []).append(json.loads(message.data))
+        if not channel.topic.startswith("/mavlink/"):
+            continue
+        msgname = channel.topic.rsplit("/", 1)[1]
+        assert schema.encoding == "jsonschema" and schema.name == f"mavlink.{msgname}"
+        properties = json.loads(schema.data)["properties"]
+        document = json.loads(message.data)
+        assert document.keys() == properties.keys()
+        for name, value in document.items():
+            expected = properties[name]["type"]
+            assert _json_type(value) in (expected if isinstance(expected, list) else [expected])
+    for s in SYSIDS:
+        states = by_topic[f"/mavlink/{s}/FORMATION_STATE"]
+        assert [d["slot"] for d in states] == list(range(run.states_sent[s]))  # no relay copies
+        assert states[0]["header"] == {
+            "system_id": s,
+            "component_id": 1,
+            "sequence": 1,
+            "signed": False,
+        }
+        assert len(by_topic[f"/mavlink/{s}/HEARTBEAT"]) == 1
+    ticks = by_topic["/mavlink/255/FORMATION_TICK"]
+    assert [d["slot"] for d in ticks] == list(range(SLOTS))  # one per broadcast
+    follows = by_topic["/mavlink/255/FORMATION_FOLLOW"]
+    assert [(d["target_system"], d["offset_x"]) for d in follows] == [(s, s) for s in SYSIDS]
+
+
+def _json_type(value: object) -> str:
+    if value is None:
+        return "null"
+    return {
+        bool: "boolean",
+        int: "integer",
+        float: "number",
+        str: "string",
+        dict: "object",
+        list: "array",
+    }[type(value)]
+
+
+def test_every_dialect_message_has_a_schema() -> None:
+    for cls in dialect.mavlink_map.values():
+        schema = schemas.message_schema(cls)
+        assert schema["title"] == f"mavlink.{cls.msgname}"
+        assert list(schema["properties"]) == ["header", *cls.fieldnames]
+    state = schemas.message_schema(dialect.MAVLink_formation_state_message)["properties"]
+    assert state["x"]["description"] == "float, unit m"
+    assert state["flags"]["description"] == "uint8_t, bitmask FORMATION_STATE_FLAGS"
+    assert state["slot"] == {
+        "type": "integer",
+        "minimum": 0,
+        "maximum": 2**32 - 1,
+        "description": "uint32_t",
+    }
+    text = schemas.message_schema(dialect.MAVLink_statustext_message)["properties"]["text"]
+    assert text["type"] == "string" and text["maxLength"] == 50
+
+
+def _example(cls) -> dict:
+    """Field values for every field of a message class, different per field."""
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    values = {}
+    for i, (name, ctype) in enumerate(zip(cls.fieldnames, cls.fieldtypes, strict=True)):
+        one = 0.25 * (i + 1) if ctype in ("float", "double") else (i + 1) % 100
+        if ctype == "char":
+            values[name] = b"ab"[: max(lengths[name], 1)]
+        elif lengths[name]:
+            values[name] = [one] * lengths[name]
+        else:
+            values[name] = one
+    return values
+
+
+def test_every_dialect_message_decodes_as_pymavlink_decodes_it() -> None:
+    mav = dialect.MAVLink(None, srcSystem=7, srcComponent=8)
+    decoder = Decoder()
+    for cls in dialect.mavlink_map.values():
+        frame = cls(**_example(cls)).pack(mav)
+        expected = dialect.MAVLink(None).decode(bytearray(frame)).to_dict()
+        del expected["mavpackettype"]
+        got_cls, document = decoder.json(frame)
+        document = json.loads(document)
+        assert got_cls is cls
+        header = {"system_id": 7, "component_id": 8, "sequence": 0, "signed": False}
+        assert document.pop("header") == header
+        assert document == expected, cls.msgname
+
+
+def test_nan_fields_become_null() -> None:
+    mav = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
+    command = dialect.MAVLink_command_long_message(1, 1, 400, 0, 1, float("nan"), 0, 0, 0, 0, 0)
+    _, document = Decoder().json(command.pack(mav))
+    assert json.loads(document)["param1"] == 1.0 and json.loads(document)["param2"] is None
+
+
+def test_the_3d_scene_is_a_foxglove_scene_update(run: Run) -> None:
+    scenes = messages(run.path, ["/scene"])
+    schema, channel, message = scenes[-1]
+    assert (schema.name, schema.encoding, channel.message_encoding) == (
+        "foxglove.SceneUpdate",
+        "jsonschema",
+        "json",
+    )
+    update = json.loads(message.data)
+    entities = {e["id"]: e for e in update["entities"]}
+    assert set(entities) == {"vehicles", "goals", "slots", "assignment", "references"}
+    for entity in entities.values():
+        assert entity.keys() == SCENE_ENTITY_FIELDS
+        assert entity["frame_id"] == foxglove.FRAME_ID
+        assert entity["timestamp"]["sec"] * 10**9 + entity["timestamp"]["nsec"] == message.log_time
+    vehicles = entities["vehicles"]
+    centres = [
+        (p["pose"]["position"]["x"], p["pose"]["position"]["y"]) for p in vehicles["spheres"]
+    ]
+    assert centres == [(float(s), float(SLOTS - 1)) for s in SYSIDS]
+    assert [t["text"] for t in vehicles["texts"]] == ["1", "2", "3"]
+    (lines,) = entities["references"]["lines"]
+    assert lines["type"] == 2 and len(lines["points"]) == 4  # LINE_LIST: 2 -> 1, 3 -> 1
+    (assignment,) = entities["assignment"]["lines"]
+    assert len(assignment["points"]) == 2 * len(SYSIDS)
+    compact = json.loads(messages(run.path, ["/formation/scene"])[-1][2].data)
+    assert compact["references"] == [{"system": 2, "reference": 1}, {"system": 3, "reference": 1}]
+
+
+def test_events_and_their_log_lines(run: Run) -> None:
+    events = [json.loads(m.data) for _, _, m in messages(run.path, ["/events"])]
+    assert [e["kind"] for e in events] == ["phase_started", "phase_finished", "vehicle_lost"]
+    assert events[1]["data"]["min_separation"] == "inf"  # JSON has no infinity
+    logs = [json.loads(m.data) for _, _, m in messages(run.path, ["/log"])]
+    assert [line["level"] for line in logs] == [2, 2, 3]
+    assert logs[2]["message"] == "vehicle_lost: system=3"
+
+
+def test_metadata_names_the_run_and_the_dialect(run: Run) -> None:
+    with open(run.path, "rb") as file:
+        (record,) = [m for m in make_reader(file).iter_metadata() if m.name == "formation"]
+    meta = record.metadata
+    assert meta["command_line"] == "formation fly --seed 5"
+    assert json.loads(meta["parameters"]) == {"vehicles": 3, "radius": 2.5}
+    assert meta["seed"] == "5" and meta["dialect"] == "formation"
+    assert meta["pymavlink_version"] == "2.4.50" and meta["formation_gcs_version"]
+    xml = Path(dialect.__file__).parents[1] / "formation.xml"
+    assert meta["dialect_xml_sha256"] == hashlib.sha256(xml.read_bytes()).hexdigest()
+    assert meta["dialect_includes"] == "common.xml standard.xml minimal.xml"
+
+
+def test_calls_after_close_are_ignored(tmp_path: Path) -> None:
+    recorder = Recorder(tmp_path / "a" / "b.mcap")
+    recorder.event(1.0, "plan_computed", {})
+    recorder.close()
+    recorder.close()
+    recorder.event(2.0, "late", {})
+    recorder.frame("rx", 2.0, ("127.0.0.1", 1), b"\xfd", None)
+    recording = read_recording(tmp_path / "a" / "b.mcap")
+    assert recording.finished and [e.kind for e in recording.events] == ["plan_computed"]
+
+
+def test_an_unwritable_path_is_a_formation_error(tmp_path: Path) -> None:
+    with pytest.raises(FormationError, match="cannot write recording"):
+        Recorder(tmp_path)  # a directory
+
+
+def test_log_path_is_in_logs_with_the_time() -> None:
+    from datetime import datetime
+
+    path = log_path(now=datetime(2025, 3, 4, 5, 6, 7, 890000))
+    assert path == Path("logs/formation-20250304-050607-890.mcap")
