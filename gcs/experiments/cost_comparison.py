@@ -18,25 +18,14 @@ from gcs.experiments.running import Config, TrialRunner, trial_seeds
 from gcs.orders import on_the_wire
 from gcs.plan import Phase
 from gcs.positions import random_start
-from vehicle_sim.batch import PhaseReport, SimParams, run_phase
+from vehicle_sim.batch import REPORT_NAMES, PhaseReport, SimParams, run_phase
 
 VEHICLES, AREA = 15, 28800.0
 CASES = (("square", "leader"), ("circle", "center"))
 STRATEGIES = ("hungarian", "fixed", "random")
 FULL_TRIALS, QUICK_TRIALS = 200, 8
 FIGURES = {"square-leader": "fig10_square_leader.png", "circle-center": "fig11_circle_center.png"}
-TRIAL_HEADER = (
-    "trial",
-    "case",
-    "strategy",
-    "estimated_cost",
-    "practical_cost",
-    "formation_bias",
-    "slots",
-    "min_separation",
-    "collisions",
-    "reached",
-)
+TRIAL_HEADER = ("trial", "case", "strategy", *REPORT_NAMES)
 
 
 @dataclass(frozen=True)
