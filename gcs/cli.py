@@ -6,10 +6,10 @@ import argparse
 import re
 import sys
 
-from gcs.commands import experiment, plan, replay, simulate
+from gcs.commands import experiment, gcs, launch, plan, replay, simulate, vehicle
 from gcs.errors import FormationError
 
-COMMANDS = (plan, simulate, experiment, replay)
+COMMANDS = (plan, simulate, experiment, replay, vehicle, gcs, launch)
 
 
 class Parser(argparse.ArgumentParser):

@@ -14,16 +14,16 @@
         <description>The vehicle holds a goal for FORMATION_STATE.phase (from FORMATION_FOLLOW or SET_POSITION_TARGET_LOCAL_NED).</description>
       </entry>
       <entry value="2" name="FORMATION_STATE_FLAGS_SETTLED">
-        <description>The vehicle is in the innermost ring of the polar partition around its goal and has stopped (v = 0).</description>
+        <description>The decision for this slot found the vehicle in the innermost ring of the polar partition around its goal: it stops (v = 0).</description>
       </entry>
       <entry value="4" name="FORMATION_STATE_FLAGS_WAITING">
-        <description>No safe region was free this slot: the vehicle waited instead of moving.</description>
+        <description>No safe region was free: the vehicle decided to wait this slot instead of moving.</description>
       </entry>
-      <entry value="8" name="FORMATION_STATE_FLAGS_AVOIDING">
-        <description>A collision was foreseen in the inner region: the vehicle moved to a neighbouring sector of its ring instead.</description>
+      <entry value="8" name="FORMATION_STATE_FLAGS_REFERENCE_STALE">
+        <description>Leader mode: no fresh state of the reference vehicle had arrived when the move was decided; the last known one was used.</description>
       </entry>
-      <entry value="16" name="FORMATION_STATE_FLAGS_REFERENCE_STALE">
-        <description>Leader mode: no state of the reference vehicle arrived for this slot; the last known one was used.</description>
+      <entry value="16" name="FORMATION_STATE_FLAGS_PENDING">
+        <description>No move is decided for this slot yet (next_x, next_y equal x, y): sent when the vehicle starts and when its goal changes, before its next decision.</description>
       </entry>
     </enum>
   </enums>
@@ -38,18 +38,18 @@
       <field type="float" name="offset_y" units="m">Goal offset from the reference vehicle along local y (absolute local y if reference_system is 0).</field>
     </message>
     <message id="54001" name="FORMATION_TICK">
-      <description>Time-slot tick of the synchronizer (the GCS, or the leader in leader mode) to all vehicles: every vehicle makes exactly one move per slot, so the swarm advances in lockstep.</description>
+      <description>Time-slot tick of the synchronizer (the GCS, in lockstep) to all vehicles: on tick k each vehicle decides its move for slot k from the FORMATION_STATE frames relayed to it since the previous tick, moves, and answers with FORMATION_STATE for slot k. A repeated tick is answered by repeating that state; the swarm advances in lockstep.</description>
       <field type="uint32_t" name="slot">Index k of the time slot that starts now; increases by one per tick.</field>
       <field type="uint16_t" name="phase">Formation phase the synchronizer is in (0 for no phase).</field>
     </message>
     <message id="54002" name="FORMATION_STATE">
-      <description>State of one vehicle for a time slot (vehicle to GCS, once per slot). The sender's system ID identifies the vehicle. The GCS relays the frame's bytes unchanged (source system ID and signature kept, as a MAVLink router does) to the vehicles that sense this one.</description>
-      <field type="uint32_t" name="slot">Time slot k this state belongs to.</field>
-      <field type="uint16_t" name="phase">Phase of the goal the vehicle is pursuing (0 if it has none); doubles as the acknowledgement of FORMATION_FOLLOW.</field>
-      <field type="float" name="x" units="m">Position along local x at slot k.</field>
-      <field type="float" name="y" units="m">Position along local y at slot k.</field>
-      <field type="float" name="next_x" units="m">Position along local x the vehicle announces for slot k + 1 (equal to x when it does not move).</field>
-      <field type="float" name="next_y" units="m">Position along local y the vehicle announces for slot k + 1 (equal to y when it does not move).</field>
+      <description>State of one vehicle for a time slot (vehicle to GCS, once per slot, and again when its goal changes). The sender's system ID identifies the vehicle. The GCS relays the frame's bytes unchanged (source system ID and signature kept, as a MAVLink router does) to the vehicles that sense this one: they take (next_x, next_y) as its position for their next decision.</description>
+      <field type="uint32_t" name="slot">Time slot k this state belongs to: the vehicle is at (x, y) at the start of slot k.</field>
+      <field type="uint16_t" name="phase">Phase of the FORMATION_FOLLOW goal the vehicle pursues (0 if none, or if its goal came from SET_POSITION_TARGET_LOCAL_NED); doubles as the acknowledgement of FORMATION_FOLLOW.</field>
+      <field type="float" name="x" units="m">Position along local x at the start of slot k.</field>
+      <field type="float" name="y" units="m">Position along local y at the start of slot k.</field>
+      <field type="float" name="next_x" units="m">Position along local x at the start of slot k + 1: x plus the move decided for slot k (equal to x while PENDING or when not moving).</field>
+      <field type="float" name="next_y" units="m">Position along local y at the start of slot k + 1: y plus the move decided for slot k (equal to y while PENDING or when not moving).</field>
       <field type="uint8_t" name="flags" enum="FORMATION_STATE_FLAGS" display="bitmask">Status bits.</field>
     </message>
   </messages>

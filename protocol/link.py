@@ -77,6 +77,25 @@ class LinkStats:
             + self.unknown_system.total()
         )
 
+    def summary(self) -> dict:
+        """The counters as JSON-ready data: totals, and every drop reason that occurred."""
+        dropped = {f"malformed_{k}": v for k, v in self.malformed.items()}
+        dropped |= {
+            "unknown_msgid": self.unknown_msgid.total(),
+            "unsigned": self.unsigned,
+            "bad_signature": self.bad_signature,
+            "replayed": self.replayed,
+            "unknown_system": self.unknown_system.total(),
+        }
+        return {
+            "rx_frames": self.rx.total(),
+            "tx_frames": self.tx.total(),
+            "rx_by_type": dict(self.rx),
+            "rx_dropped": self.rx_dropped,
+            "dropped": {k: v for k, v in dropped.items() if v},
+            "send_errors": self.send_errors,
+        }
+
 
 @dataclass
 class Peer:
@@ -329,15 +348,12 @@ class Link:
         exclude: Collection[int] = (),
     ) -> int:
         """Relay a received frame's exact bytes (its source system id and signature kept) to
-        sysids (default: every known system), never back to its source or to exclude; returns
-        the number of datagrams sent."""
+        sysids (default: every known system), never to its source system or to exclude; returns
+        the number of datagrams sent. Systems behind one router share an address: the router
+        gets one copy, even if the source is behind it too (a vehicle ignores its own frames)."""
         origin = msg.get_srcSystem()
-        origin_peer = self._peers.get(origin)
         targets = self._peers if sysids is None else sysids
-        chosen = (s for s in targets if s != origin and s not in exclude)
-        addresses = [
-            a for a in self._addresses(chosen) if origin_peer is None or a != origin_peer.address
-        ]
+        addresses = self._addresses(s for s in targets if s != origin and s not in exclude)
         self._transmit(bytes(msg.get_msgbuf()), msg, addresses)
         return len(addresses)
 

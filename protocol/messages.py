@@ -11,20 +11,34 @@ MAVLINK_VERSION = 3
 """HEARTBEAT.mavlink_version as every MAVLink 2 stack sends it."""
 
 
+STATUSTEXT_BYTES = 50
+"""STATUSTEXT.text holds at most this many bytes."""
+
+
 def heartbeat(
     mav_type: int,
     autopilot: int = dialect.MAV_AUTOPILOT_INVALID,
     system_status: int = dialect.MAV_STATE_ACTIVE,
+    base_mode: int = 0,
+    custom_mode: int = 0,
 ) -> dialect.MAVLink_heartbeat_message:
-    """HEARTBEAT with no mode flags; the GCS sends heartbeat(dialect.MAV_TYPE_GCS)."""
+    """HEARTBEAT, by default with no mode flags; the GCS sends heartbeat(dialect.MAV_TYPE_GCS)."""
     return dialect.MAVLink_heartbeat_message(
         type=mav_type,
         autopilot=autopilot,
-        base_mode=0,
-        custom_mode=0,
+        base_mode=base_mode,
+        custom_mode=custom_mode,
         system_status=system_status,
         mavlink_version=MAVLINK_VERSION,
     )
+
+
+def statustext(
+    text: str, severity: int = dialect.MAV_SEVERITY_WARNING
+) -> dialect.MAVLink_statustext_message:
+    """STATUSTEXT for the operator, cut to the 50 bytes the message holds."""
+    data = text.encode("utf-8")[:STATUSTEXT_BYTES]
+    return dialect.MAVLink_statustext_message(severity, data.decode("utf-8", "ignore").encode())
 
 
 def position_target(

@@ -364,13 +364,13 @@ enums["FORMATION_STATE_FLAGS"].bitmask = True
 FORMATION_STATE_FLAGS_HAS_GOAL = 1
 enums["FORMATION_STATE_FLAGS"][1] = EnumEntry("FORMATION_STATE_FLAGS_HAS_GOAL", """The vehicle holds a goal for FORMATION_STATE.phase (from FORMATION_FOLLOW or SET_POSITION_TARGET_LOCAL_NED).""")
 FORMATION_STATE_FLAGS_SETTLED = 2
-enums["FORMATION_STATE_FLAGS"][2] = EnumEntry("FORMATION_STATE_FLAGS_SETTLED", """The vehicle is in the innermost ring of the polar partition around its goal and has stopped (v = 0).""")
+enums["FORMATION_STATE_FLAGS"][2] = EnumEntry("FORMATION_STATE_FLAGS_SETTLED", """The decision for this slot found the vehicle in the innermost ring of the polar partition around its goal: it stops (v = 0).""")
 FORMATION_STATE_FLAGS_WAITING = 4
-enums["FORMATION_STATE_FLAGS"][4] = EnumEntry("FORMATION_STATE_FLAGS_WAITING", """No safe region was free this slot: the vehicle waited instead of moving.""")
-FORMATION_STATE_FLAGS_AVOIDING = 8
-enums["FORMATION_STATE_FLAGS"][8] = EnumEntry("FORMATION_STATE_FLAGS_AVOIDING", """A collision was foreseen in the inner region: the vehicle moved to a neighbouring sector of its ring instead.""")
-FORMATION_STATE_FLAGS_REFERENCE_STALE = 16
-enums["FORMATION_STATE_FLAGS"][16] = EnumEntry("FORMATION_STATE_FLAGS_REFERENCE_STALE", """Leader mode: no state of the reference vehicle arrived for this slot; the last known one was used.""")
+enums["FORMATION_STATE_FLAGS"][4] = EnumEntry("FORMATION_STATE_FLAGS_WAITING", """No safe region was free: the vehicle decided to wait this slot instead of moving.""")
+FORMATION_STATE_FLAGS_REFERENCE_STALE = 8
+enums["FORMATION_STATE_FLAGS"][8] = EnumEntry("FORMATION_STATE_FLAGS_REFERENCE_STALE", """Leader mode: no fresh state of the reference vehicle had arrived when the move was decided; the last known one was used.""")
+FORMATION_STATE_FLAGS_PENDING = 16
+enums["FORMATION_STATE_FLAGS"][16] = EnumEntry("FORMATION_STATE_FLAGS_PENDING", """No move is decided for this slot yet (next_x, next_y equal x, y): sent when the vehicle starts and when its goal changes, before its next decision.""")
 FORMATION_STATE_FLAGS_ENUM_END = 17
 enums["FORMATION_STATE_FLAGS"][17] = EnumEntry("FORMATION_STATE_FLAGS_ENUM_END", """""")
 
@@ -6600,9 +6600,12 @@ setattr(MAVLink_formation_follow_message, "name", mavlink_msg_deprecated_name_pr
 
 class MAVLink_formation_tick_message(MAVLink_message):
     """
-    Time-slot tick of the synchronizer (the GCS, or the leader in
-    leader mode) to all vehicles: every vehicle makes exactly one move
-    per slot, so the swarm advances in lockstep.
+    Time-slot tick of the synchronizer (the GCS, in lockstep) to all
+    vehicles: on tick k each vehicle decides its move for slot k from
+    the FORMATION_STATE frames relayed to it since the previous tick,
+    moves, and answers with FORMATION_STATE for slot k. A repeated
+    tick is answered by repeating that state; the swarm advances in
+    lockstep.
     """
 
     id = MAVLINK_MSG_ID_FORMATION_TICK
@@ -6642,10 +6645,11 @@ setattr(MAVLink_formation_tick_message, "name", mavlink_msg_deprecated_name_prop
 class MAVLink_formation_state_message(MAVLink_message):
     """
     State of one vehicle for a time slot (vehicle to GCS, once per
-    slot). The sender's system ID identifies the vehicle. The GCS
-    relays the frame's bytes unchanged (source system ID and signature
-    kept, as a MAVLink router does) to the vehicles that sense this
-    one.
+    slot, and again when its goal changes). The sender's system ID
+    identifies the vehicle. The GCS relays the frame's bytes unchanged
+    (source system ID and signature kept, as a MAVLink router does) to
+    the vehicles that sense this one: they take (next_x, next_y) as
+    its position for their next decision.
     """
 
     id = MAVLINK_MSG_ID_FORMATION_STATE
@@ -17417,9 +17421,12 @@ class MAVLink(object):
 
     def formation_tick_encode(self, slot: int, phase: int) -> MAVLink_formation_tick_message:
         """
-        Time-slot tick of the synchronizer (the GCS, or the leader in leader
-        mode) to all vehicles: every vehicle makes exactly one move
-        per slot, so the swarm advances in lockstep.
+        Time-slot tick of the synchronizer (the GCS, in lockstep) to all
+        vehicles: on tick k each vehicle decides its move for slot k
+        from the FORMATION_STATE frames relayed to it since the
+        previous tick, moves, and answers with FORMATION_STATE for
+        slot k. A repeated tick is answered by repeating that state;
+        the swarm advances in lockstep.
 
         slot                      : Index k of the time slot that starts now; increases by one per tick. (type:uint32_t)
         phase                     : Formation phase the synchronizer is in (0 for no phase). (type:uint16_t)
@@ -17429,9 +17436,12 @@ class MAVLink(object):
 
     def formation_tick_send(self, slot: int, phase: int, force_mavlink1: bool = False) -> None:
         """
-        Time-slot tick of the synchronizer (the GCS, or the leader in leader
-        mode) to all vehicles: every vehicle makes exactly one move
-        per slot, so the swarm advances in lockstep.
+        Time-slot tick of the synchronizer (the GCS, in lockstep) to all
+        vehicles: on tick k each vehicle decides its move for slot k
+        from the FORMATION_STATE frames relayed to it since the
+        previous tick, moves, and answers with FORMATION_STATE for
+        slot k. A repeated tick is answered by repeating that state;
+        the swarm advances in lockstep.
 
         slot                      : Index k of the time slot that starts now; increases by one per tick. (type:uint32_t)
         phase                     : Formation phase the synchronizer is in (0 for no phase). (type:uint16_t)
@@ -17441,18 +17451,19 @@ class MAVLink(object):
 
     def formation_state_encode(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int) -> MAVLink_formation_state_message:
         """
-        State of one vehicle for a time slot (vehicle to GCS, once per slot).
-        The sender's system ID identifies the vehicle. The GCS relays
-        the frame's bytes unchanged (source system ID and signature
-        kept, as a MAVLink router does) to the vehicles that sense
-        this one.
+        State of one vehicle for a time slot (vehicle to GCS, once per slot,
+        and again when its goal changes). The sender's system ID
+        identifies the vehicle. The GCS relays the frame's bytes
+        unchanged (source system ID and signature kept, as a MAVLink
+        router does) to the vehicles that sense this one: they take
+        (next_x, next_y) as its position for their next decision.
 
-        slot                      : Time slot k this state belongs to. (type:uint32_t)
-        phase                     : Phase of the goal the vehicle is pursuing (0 if it has none); doubles as the acknowledgement of FORMATION_FOLLOW. (type:uint16_t)
-        x                         : Position along local x at slot k. [m] (type:float)
-        y                         : Position along local y at slot k. [m] (type:float)
-        next_x                    : Position along local x the vehicle announces for slot k + 1 (equal to x when it does not move). [m] (type:float)
-        next_y                    : Position along local y the vehicle announces for slot k + 1 (equal to y when it does not move). [m] (type:float)
+        slot                      : Time slot k this state belongs to: the vehicle is at (x, y) at the start of slot k. (type:uint32_t)
+        phase                     : Phase of the FORMATION_FOLLOW goal the vehicle pursues (0 if none, or if its goal came from SET_POSITION_TARGET_LOCAL_NED); doubles as the acknowledgement of FORMATION_FOLLOW. (type:uint16_t)
+        x                         : Position along local x at the start of slot k. [m] (type:float)
+        y                         : Position along local y at the start of slot k. [m] (type:float)
+        next_x                    : Position along local x at the start of slot k + 1: x plus the move decided for slot k (equal to x while PENDING or when not moving). [m] (type:float)
+        next_y                    : Position along local y at the start of slot k + 1: y plus the move decided for slot k (equal to y while PENDING or when not moving). [m] (type:float)
         flags                     : Status bits. (type:uint8_t, values:FORMATION_STATE_FLAGS)
 
         """
@@ -17460,18 +17471,19 @@ class MAVLink(object):
 
     def formation_state_send(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int, force_mavlink1: bool = False) -> None:
         """
-        State of one vehicle for a time slot (vehicle to GCS, once per slot).
-        The sender's system ID identifies the vehicle. The GCS relays
-        the frame's bytes unchanged (source system ID and signature
-        kept, as a MAVLink router does) to the vehicles that sense
-        this one.
+        State of one vehicle for a time slot (vehicle to GCS, once per slot,
+        and again when its goal changes). The sender's system ID
+        identifies the vehicle. The GCS relays the frame's bytes
+        unchanged (source system ID and signature kept, as a MAVLink
+        router does) to the vehicles that sense this one: they take
+        (next_x, next_y) as its position for their next decision.
 
-        slot                      : Time slot k this state belongs to. (type:uint32_t)
-        phase                     : Phase of the goal the vehicle is pursuing (0 if it has none); doubles as the acknowledgement of FORMATION_FOLLOW. (type:uint16_t)
-        x                         : Position along local x at slot k. [m] (type:float)
-        y                         : Position along local y at slot k. [m] (type:float)
-        next_x                    : Position along local x the vehicle announces for slot k + 1 (equal to x when it does not move). [m] (type:float)
-        next_y                    : Position along local y the vehicle announces for slot k + 1 (equal to y when it does not move). [m] (type:float)
+        slot                      : Time slot k this state belongs to: the vehicle is at (x, y) at the start of slot k. (type:uint32_t)
+        phase                     : Phase of the FORMATION_FOLLOW goal the vehicle pursues (0 if none, or if its goal came from SET_POSITION_TARGET_LOCAL_NED); doubles as the acknowledgement of FORMATION_FOLLOW. (type:uint16_t)
+        x                         : Position along local x at the start of slot k. [m] (type:float)
+        y                         : Position along local y at the start of slot k. [m] (type:float)
+        next_x                    : Position along local x at the start of slot k + 1: x plus the move decided for slot k (equal to x while PENDING or when not moving). [m] (type:float)
+        next_y                    : Position along local y at the start of slot k + 1: y plus the move decided for slot k (equal to y while PENDING or when not moving). [m] (type:float)
         flags                     : Status bits. (type:uint8_t, values:FORMATION_STATE_FLAGS)
 
         """

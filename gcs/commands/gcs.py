@@ -1,0 +1,134 @@
+"""`formation gcs`: the ground station process, flying a scenario with the vehicles it finds."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from gcs.commands.options import add_rule_options, point, sim_params
+from gcs.errors import FormationError
+from gcs.plan import MODES
+from gcs.scenario import PAPER, Scenario, Step, scenario_named
+from gcs.station import Station, StationConfig, StationError
+from gcs.station_observer import EventLines, NullObserver
+from gcs.station_options import add_process_options
+from gcs.station_output import results_json, results_table
+from protocol.errors import LinkError
+from protocol.link import Link
+from protocol.mavlink import GCS_COMPID, GCS_SYSID, LOST_AFTER_S
+
+
+def add_station_options(parser: argparse.ArgumentParser) -> None:
+    """What to fly and how: shared by `gcs` and `launch`."""
+    parser.add_argument(
+        "--scenario",
+        metavar="paper|FILE",
+        help="a scenario: `paper` (the default) or a JSON file (see gcs/scenario.py)",
+    )
+    parser.add_argument(
+        "--lost-after",
+        type=float,
+        default=LOST_AFTER_S,
+        metavar="S",
+        help=f"a vehicle silent this long is lost (default {LOST_AFTER_S:g})",
+    )
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    add_process_options(parser)
+    add_rule_options(parser)
+
+
+def station_config(args: argparse.Namespace, vehicles: int, wait_s: float | None) -> StationConfig:
+    if not args.lost_after > 0:
+        raise FormationError(f"--lost-after must be > 0, got {args.lost_after}")
+    if not args.slot_rate > 0:
+        raise FormationError(f"--slot-rate must be > 0, got {args.slot_rate}")
+    return StationConfig(
+        vehicles=vehicles,
+        sim=sim_params(args),
+        lockstep=args.lockstep,
+        slot_rate=args.slot_rate,
+        lost_after_s=args.lost_after,
+        wait_s=wait_s,
+    )
+
+
+def sized(scenario: Scenario, vehicles: int | None) -> Scenario:
+    """The scenario for `vehicles` vehicles (default: its own count)."""
+    n = scenario.vehicles if vehicles is None else vehicles
+    if n < 2:
+        raise FormationError(f"--vehicles must be at least 2, got {n}")
+    return dataclasses.replace(scenario, vehicles=n)
+
+
+def print_results(results, as_json: bool) -> None:
+    print(json.dumps(results_json(results)) if as_json else results_table(results))
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser("gcs", help="run the ground station (MAVLink over UDP)")
+    parser.add_argument(
+        "--listen",
+        default="udpin:127.0.0.1:14550",
+        metavar="ADDRESS",
+        help="udpin:HOST:PORT to listen on (port 0: any free port; default udpin:127.0.0.1:14550)",
+    )
+    parser.add_argument("--vehicles", type=int, metavar="N", help="default: the scenario's")
+    parser.add_argument(
+        "--formation",
+        metavar="SHAPE|FILE",
+        help="fly one conversion to this formation instead of a scenario",
+    )
+    parser.add_argument("--mode", choices=MODES, default="center", help="with --formation")
+    parser.add_argument("--center", type=point, metavar="X,Y", help="with --formation")
+    parser.add_argument("--leader", type=int, metavar="I", help="with --formation: robot index")
+    parser.add_argument("--d0", type=float, help="with --formation: approach threshold (eq 66)")
+    parser.add_argument("--area", type=float, default=PAPER.area, metavar="S")
+    parser.add_argument(
+        "--wait", type=float, metavar="S", help="give up if the vehicles are not ready by then"
+    )
+    parser.add_argument(
+        "--events", action="store_true", help="write every event as a JSON line on stderr"
+    )
+    add_station_options(parser)
+    return parser
+
+
+def scenario_of(args: argparse.Namespace) -> Scenario:
+    if args.formation is None:
+        return scenario_named(args.scenario or "paper")
+    if args.scenario is not None:
+        raise FormationError("give --scenario or --formation, not both")
+    center = None if args.center is None else (float(args.center[0]), float(args.center[1]))
+    step = Step(args.formation, args.mode, center, args.leader, args.d0)
+    return Scenario(args.formation, PAPER.vehicles, args.area, (step,))
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = sized(scenario_of(args), args.vehicles)
+    config = station_config(args, scenario.vehicles, args.wait)
+    try:
+        link = Link(
+            args.listen,
+            source_system=GCS_SYSID,
+            source_component=GCS_COMPID,
+            signing_key=args.signing_key,
+        )
+    except LinkError as exc:
+        raise FormationError(str(exc)) from None
+    host, port = link.local_address[:2]
+    print(f"formation gcs: listening on udpin:{host}:{port}", file=sys.stderr, flush=True)
+    observer = EventLines(sys.stderr) if args.events else NullObserver()
+    station = Station(link, config, observer)
+    try:
+        results = station.run(scenario)
+    except StationError as exc:
+        print(f"formation gcs: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        print(f"formation gcs: link {json.dumps(station.summary())}", file=sys.stderr, flush=True)
+        observer.close()
+        link.close()
+    print_results(results, args.json)
+    return 0

@@ -1,0 +1,49 @@
+"""`formation launch`: the ground station and N vehicle processes on 127.0.0.1, one scenario."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from gcs.commands.gcs import add_station_options, print_results, sized, station_config
+from gcs.errors import FormationError
+from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
+from gcs.scenario import scenario_named
+from gcs.station import StationError
+from gcs.station_observer import NullObserver
+from gcs.station_options import add_vehicle_options
+from protocol.errors import LinkError
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "launch", help="run the ground station and N vehicle processes on this machine"
+    )
+    parser.add_argument("--vehicles", type=int, metavar="N", help="default: the scenario's")
+    add_vehicle_options(parser)
+    add_station_options(parser)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = sized(scenario_named(args.scenario or "paper"), args.vehicles)
+    config = LaunchConfig(
+        station=station_config(args, scenario.vehicles, GATHER_TIMEOUT_S),
+        seed=args.seed,
+        telemetry_rate=args.telemetry_rate,
+        signing_key=args.signing_key,
+    )
+    if not args.telemetry_rate > 0:
+        raise FormationError(f"--telemetry-rate must be > 0, got {args.telemetry_rate}")
+    observer = NullObserver()
+    try:
+        results = launch(scenario, config, observer)
+    except LinkError as exc:
+        raise FormationError(str(exc)) from None
+    except StationError as exc:
+        print(f"formation launch: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        observer.close()
+    print_results(results, args.json)
+    return 0

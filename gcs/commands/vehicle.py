@@ -1,0 +1,58 @@
+"""`formation vehicle`: one simulated vehicle, a MAVLink 2 process on UDP."""
+
+from __future__ import annotations
+
+import argparse
+
+from gcs.commands.options import add_rule_options, point, sim_params
+from gcs.errors import FormationError
+from gcs.positions import random_start
+from gcs.station_options import add_process_options, add_vehicle_options
+from protocol.errors import LinkError
+from protocol.mavlink import is_vehicle_sysid
+from vehicle_sim.process import run_vehicle
+from vehicle_sim.process_core import Arena, VehicleConfig
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser("vehicle", help="run one simulated vehicle (MAVLink over UDP)")
+    parser.add_argument("--sysid", type=int, required=True, metavar="K", help="1..250")
+    parser.add_argument(
+        "--connect",
+        default="udpout:127.0.0.1:14550",
+        metavar="ADDRESS",
+        help="udpout:HOST:PORT of the GCS (default udpout:127.0.0.1:14550)",
+    )
+    parser.add_argument(
+        "--start",
+        type=point,
+        metavar="X,Y",
+        help="start position (default: point K of the seeded random start, as `formation plan`)",
+    )
+    add_vehicle_options(parser)
+    arena = Arena()
+    parser.add_argument("--arena-min", type=point, default=arena.low, metavar="X,Y")
+    parser.add_argument("--arena-max", type=point, default=arena.high, metavar="X,Y")
+    add_process_options(parser)
+    add_rule_options(parser)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    if not is_vehicle_sysid(args.sysid):  # before the default start, which needs sysid points
+        raise FormationError(f"--sysid must be in 1..250, got {args.sysid}")
+    start = random_start(args.sysid, args.seed)[-1] if args.start is None else args.start
+    config = VehicleConfig(
+        sysid=args.sysid,
+        start=(float(start[0]), float(start[1])),
+        seed=args.seed,
+        rule=sim_params(args).rule,
+        lockstep=args.lockstep,
+        slot_rate=args.slot_rate,
+        telemetry_rate=args.telemetry_rate,
+        arena=Arena(tuple(map(float, args.arena_min)), tuple(map(float, args.arena_max))),
+    )
+    try:
+        return run_vehicle(config, args.connect, args.signing_key)
+    except LinkError as exc:
+        raise FormationError(str(exc)) from None

@@ -1,0 +1,79 @@
+"""What the ground station tells an observer (a recorder, a display): every frame, its events,
+and the scene once per slot. The default observer does nothing."""
+
+from __future__ import annotations
+
+import json
+from typing import Protocol, TextIO
+
+from protocol.address import SockAddr
+from protocol.link import Direction
+from protocol.mavlink import MAVLinkMessage
+
+Point = tuple[float, float]
+
+EVENT_KINDS = (
+    "vehicle_found",
+    "vehicle_lost",
+    "plan_computed",
+    "phase_started",
+    "phase_finished",
+    "refused_input",
+)
+
+
+class Observer(Protocol):
+    """The station calls these; times are Unix seconds (the link's clock)."""
+
+    def frame(
+        self,
+        direction: Direction,
+        time_s: float,
+        peer: SockAddr,
+        raw: bytes,
+        msg: MAVLinkMessage | None,
+    ) -> None:
+        """Every frame received (msg None if the link dropped it) or sent: the Link's on_frame."""
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        """One of EVENT_KINDS with JSON-ready data."""
+
+    def scene(
+        self,
+        time_s: float,
+        positions: dict[int, Point],
+        goals: dict[int, Point],
+        slots: list[Point],
+        references: dict[int, int],
+    ) -> None:
+        """Once per slot: positions as reported and goals by system id, the formation's slots in
+        the local frame, and each follower's reference system id (leader mode)."""
+
+    def close(self) -> None:
+        """The station is done."""
+
+
+class NullObserver:
+    """Observes nothing."""
+
+    def frame(self, direction, time_s, peer, raw, msg) -> None:
+        pass
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        pass
+
+    def scene(self, time_s, positions, goals, slots, references) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class EventLines(NullObserver):
+    """Writes each event as one JSON line: {"time_s": ..., "event": kind, ...data}."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        print(json.dumps({"time_s": time_s, "event": kind} | data), file=self._stream, flush=True)

@@ -1,0 +1,69 @@
+"""From a scenario to the messages of each phase: which phases, planned when, and the orders
+as MAVLink (FORMATION_FOLLOW in leader mode, standard position setpoints otherwise)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+
+import numpy as np
+
+from gcs.formations import Formation
+from gcs.orders import Orders
+from gcs.plan import Phase, form_phase, plan_conversion
+from gcs.scenario import Step
+from gcs.station_swarm import HAS_GOAL, Tracked
+from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, dialect
+from protocol.messages import position_target
+
+
+def phases_of(
+    step: Step, formation: Formation, reported: Callable[[], np.ndarray]
+) -> Iterator[Phase]:
+    """The phases of one conversion, as `vehicle_sim.batch.simulate_conversion` flies them: the
+    plan from the reported positions, an approach phase as planned, every forming phase planned
+    again from the positions reported when it starts."""
+    center = None if step.center is None else np.array(step.center)
+    plan = plan_conversion(reported(), formation, step.mode, center, step.leader, step.d0)
+    for planned in plan.phases:
+        if planned.kind == "approach":
+            yield planned
+        else:
+            yield form_phase(reported(), formation, planned.kind, center=center, leader=step.leader)
+
+
+def order_messages(
+    phase: Phase, orders: Orders, sysids: Sequence[int], number: int
+) -> list[MAVLinkMessage]:
+    """One message per vehicle (robot i is sysids[i]): in leader mode FORMATION_FOLLOW of phase
+    `number` (reference 0 for the leader's absolute goal), else SET_POSITION_TARGET_LOCAL_NED."""
+    messages = []
+    for i, sysid in enumerate(sysids):
+        x, y = (float(v) for v in orders.target[i])
+        if phase.kind == "leader":
+            reference = orders.reference[i]
+            reference_system = sysids[reference] if reference >= 0 else 0
+            messages.append(
+                dialect.MAVLink_formation_follow_message(
+                    sysid, VEHICLE_COMPID, number, reference_system, x, y
+                )
+            )
+        else:
+            messages.append(position_target(sysid, x, y))
+    return messages
+
+
+def is_follow(order: MAVLinkMessage) -> bool:
+    return order.get_type() == "FORMATION_FOLLOW"
+
+
+def acknowledged(vehicle: Tracked, order: MAVLinkMessage) -> bool:
+    """Whether the vehicle pursues this order: a FORMATION_FOLLOW's phase is in its state; a
+    setpoint it confirmed by POSITION_TARGET_LOCAL_NED while following nothing (phase 0)."""
+    state = vehicle.state
+    if state is None:
+        return False
+    if is_follow(order):
+        return state.phase == order.phase
+    return (
+        state.phase == 0 and bool(state.flags & HAS_GOAL) and vehicle.target == (order.x, order.y)
+    )

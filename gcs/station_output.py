@@ -1,0 +1,23 @@
+"""The ground station's results as a table or as JSON (`formation gcs` and `formation launch`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from gcs.station import PhaseResult
+from gcs.tables import format_table
+from vehicle_sim.batch import REPORT_NAMES
+
+COLUMNS = (*REPORT_NAMES, "wall_s")
+
+
+def results_json(results: Sequence[PhaseResult]) -> dict:
+    """{"phases": [{name, wall_s, and the PhaseReport fields}], "log": None}: "log" will be the
+    recording's path once recording exists."""
+    return {"phases": [r.as_dict() for r in results], "log": None}
+
+
+def results_table(results: Sequence[PhaseResult]) -> str:
+    """One row per phase."""
+    rows = [[r.report.name, *(r.as_dict()[c] for c in COLUMNS)] for r in results]
+    return format_table(["phase", *COLUMNS], rows)

@@ -1,0 +1,90 @@
+"""A phase's figures as its slots go by, under the batch simulator's definitions.
+
+`vehicle_sim.batch.run_phase` computes the same figures from true positions; the GCS has only
+the positions the vehicles report, so it tallies those. These are pure functions over arrays,
+meant to serve both (the batch keeps private copies of `close_pairs` and
+`exact_min_separation` today).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from vehicle_sim.batch import PhaseReport
+
+
+def close_pairs(
+    offsets: np.ndarray, index: np.ndarray, present: np.ndarray, distance: float
+) -> tuple[float, set[tuple[int, int]]]:
+    """Smallest distance among neighbour pairs, and the pairs (i < j) closer than `distance`.
+
+    offsets (n, k, 2): from each robot to its neighbours index (n, k); present masks padding.
+    """
+    gap = np.where(present, np.linalg.norm(offsets, axis=-1), np.inf)
+    smallest = float(gap.min()) if gap.size else np.inf
+    pairs = {
+        (int(min(i, index[i, j])), int(max(i, index[i, j])))
+        for i, j in zip(*np.nonzero(gap < distance), strict=True)
+    }
+    return smallest, pairs
+
+
+def exact_min_separation(positions: np.ndarray) -> float:
+    """Smallest distance between any two robots (inf for fewer than two)."""
+    if len(positions) < 2:
+        return float("inf")
+    distance, _ = cKDTree(positions).query(positions, k=2)
+    return float(distance[:, 1].min())
+
+
+@dataclass
+class PhaseTally:
+    """Path lengths, smallest separation and colliding pairs of one phase so far."""
+
+    path_length: np.ndarray
+    min_separation: float = np.inf
+    collided: set[tuple[int, int]] = field(default_factory=set)
+
+    @classmethod
+    def start(cls, n: int) -> PhaseTally:
+        return cls(np.zeros(n))
+
+    def observe(
+        self, positions: np.ndarray, index: np.ndarray, present: np.ndarray, collision: float
+    ) -> None:
+        """One slot's positions, with each robot's neighbours (as `vehicle_sim.neighbours`)."""
+        offsets = positions[index] - positions[:, None, :]
+        smallest, pairs = close_pairs(offsets, index, present, collision)
+        self.min_separation = min(self.min_separation, smallest)
+        self.collided |= pairs
+
+    def moved(self, robot: int, distance: float) -> None:
+        self.path_length[robot] += distance
+
+    def report(
+        self,
+        name: str,
+        estimated_cost: float,
+        final: np.ndarray,
+        final_goals: np.ndarray,
+        slots: int,
+        reached: bool,
+    ) -> PhaseReport:
+        """The PhaseReport: practical cost = sum of squared path lengths, formation bias = mean
+        distance to the final goals (eq 13, 14)."""
+        separation = self.min_separation
+        if not np.isfinite(separation):
+            separation = exact_min_separation(final)
+        return PhaseReport(
+            name=name,
+            estimated_cost=float(estimated_cost),
+            practical_cost=float(np.sum(self.path_length**2)),
+            formation_bias=float(np.mean(np.linalg.norm(final - final_goals, axis=1))),
+            slots=slots,
+            min_separation=float(separation),
+            collisions=len(self.collided),
+            reached=reached,
+        )

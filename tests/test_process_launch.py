@@ -1,0 +1,101 @@
+"""`formation launch`: a whole scenario with real processes, its outputs, and that every child
+it started is stopped, also on Ctrl-C and when a child dies."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import time
+from pathlib import Path
+
+from test_process_harness import (
+    TIMEOUT_S,
+    spawn_fixture,  # noqa: F401 (a fixture)
+)
+
+from gcs.station_output import COLUMNS
+from vehicle_sim.batch import REPORT_NAMES
+
+PHASE_KEYS = {"name", "wall_s", *REPORT_NAMES}
+
+
+def children_of(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def wait_children(pid: int, count: int) -> list[int]:
+    """The launcher's children, once all `count` are there."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while len(kids := children_of(pid)) < count:
+        assert time.monotonic() < deadline, f"only {kids} started"
+        time.sleep(0.05)
+    return kids
+
+
+def gone(pid: int) -> bool:
+    """Exited and reaped (no /proc entry), or a zombie no one waits for."""
+    stat = Path(f"/proc/{pid}/stat")
+    try:
+        return stat.read_text().split()[2] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def assert_all_gone(pids: list[int]) -> None:
+    deadline = time.monotonic() + TIMEOUT_S
+    while not all(gone(pid) for pid in pids):
+        assert time.monotonic() < deadline, [pid for pid in pids if not gone(pid)]
+        time.sleep(0.05)
+
+
+def test_the_paper_scenario_with_seven_vehicles_in_real_time(spawn):
+    launch = spawn("launch", "--vehicles=7", "--slot-rate=20", "--json")
+    assert launch.wait(timeout=180) == 0, "\n".join(launch.stderr.lines)
+    result = json.loads(launch.stdout.lines[-1])
+    assert set(result) == {"phases", "log"} and result["log"] is None
+    phases = result["phases"]
+    assert [p["name"] for p in phases] == [
+        "square (leader)",
+        "circle (center)",
+        "triangle (center)",
+        "approach",
+        "circle (center)",
+    ]
+    for phase in phases:
+        assert set(phase) == PHASE_KEYS
+        assert phase["reached"] and phase["collisions"] == 0 and phase["wall_s"] > 0
+        assert phase["formation_bias"] < 2 * 2 * 300 / 128  # within about two rings
+    assert phases[0]["practical_cost"] > phases[0]["estimated_cost"]  # chasing moving goals
+
+
+def test_a_scenario_file_in_lockstep_with_signing_prints_a_table(spawn, tmp_path):
+    scenario = tmp_path / "two.json"
+    steps = [{"formation": "circle"}, {"formation": "line", "mode": "leader"}]
+    scenario.write_text(json.dumps({"vehicles": 4, "area": 10000, "steps": steps}))
+    launch = spawn("launch", f"--scenario={scenario}", "--lockstep", f"--signing-key={'ab' * 32}")
+    assert launch.wait() == 0, "\n".join(launch.stderr.lines)
+    header, rule, *rows = launch.stdout.lines
+    assert header.split() == ["phase", *COLUMNS]
+    assert [row.split()[0] for row in rows] == ["circle", "line"]
+    assert all(row.split()[-2] == "True" for row in rows)
+
+
+def test_ctrl_c_stops_every_vehicle_it_started(spawn):
+    launch = spawn("launch", "--vehicles=4")
+    kids = wait_children(launch.pid, 4)
+    launch.process.send_signal(signal.SIGINT)
+    assert launch.wait() == 130
+    assert_all_gone(kids)
+
+
+def test_a_vehicle_that_dies_ends_the_run_and_the_others_are_stopped(spawn):
+    launch = spawn("launch", "--vehicles=4")
+    kids = wait_children(launch.pid, 4)
+    os.kill(kids[1], signal.SIGKILL)
+    assert launch.wait() == 1
+    died = re.compile(r"formation launch: error: vehicle \d exited with status -9")
+    assert any(died.match(line) for line in launch.stderr.lines)
+    assert_all_gone(kids)

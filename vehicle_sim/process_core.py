@@ -1,0 +1,481 @@
+"""A simulated vehicle's logic without sockets or clocks: what it answers to each message, and
+one decision of the follower rule per slot. The process around it is vehicle_sim/process.py.
+
+The follower rule is `vehicle_sim.follower_rule.slot_moves` for this one vehicle (m = 1), with
+the noise keyed by its system id, so with the same seed it draws what the batch simulator draws
+for it. Its goal and its neighbours' positions are what reached it over the link (float32).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.errors import FormationError
+from protocol.mavlink import (
+    TYPE_MASK_POSITION_ONLY,
+    TYPE_MASK_POSITION_YAW,
+    VEHICLE_SYSIDS,
+    MAVLinkMessage,
+    dialect,
+    is_vehicle_sysid,
+)
+from protocol.messages import heartbeat, statustext
+from vehicle_sim.follower_rule import holds, slot_moves
+from vehicle_sim.params import RuleParams
+
+SETPOINT_MASKS = (TYPE_MASK_POSITION_ONLY, TYPE_MASK_POSITION_YAW)
+DEFAULT_SLOT_RATE = 6.0
+"""Real-time slots per second: the paper scenario's ~290 slots take under a minute."""
+DEFAULT_TELEMETRY_RATE = 10.0
+FRESH_SLOTS = 3
+"""Real time: a relayed state older than this many slot periods no longer counts as fresh."""
+MIN_TELEMETRY_INTERVAL_US = 10_000
+"""SET_MESSAGE_INTERVAL below 10 ms (above 100 Hz) is refused."""
+FIRMWARE_VERSION = (0, 1, 0)
+FLAG = {
+    "has_goal": dialect.FORMATION_STATE_FLAGS_HAS_GOAL,
+    "settled": dialect.FORMATION_STATE_FLAGS_SETTLED,
+    "waiting": dialect.FORMATION_STATE_FLAGS_WAITING,
+    "stale": dialect.FORMATION_STATE_FLAGS_REFERENCE_STALE,
+    "pending": dialect.FORMATION_STATE_FLAGS_PENDING,
+}
+ACCEPTED = dialect.MAV_RESULT_ACCEPTED
+DENIED = dialect.MAV_RESULT_DENIED
+UNSUPPORTED = dialect.MAV_RESULT_UNSUPPORTED
+
+Reply = list[MAVLinkMessage]
+
+
+@dataclass(frozen=True)
+class Arena:
+    """The rectangle setpoints must lie in: the paper's 1100 x 1100 m around its 300 x 300 start
+    area at [0, 300]^2, with room for its far center (-100, 0)."""
+
+    low: tuple[float, float] = (-400.0, -400.0)
+    high: tuple[float, float] = (700.0, 700.0)
+
+    def __post_init__(self) -> None:
+        corners = (*self.low, *self.high)
+        if not all(math.isfinite(v) for v in corners):
+            raise FormationError(f"arena corners must be finite, got {self.low} and {self.high}")
+        if not (self.low[0] < self.high[0] and self.low[1] < self.high[1]):
+            raise FormationError(f"arena: min {self.low} must be below max {self.high}")
+
+    def contains(self, x: float, y: float) -> bool:
+        return self.low[0] <= x <= self.high[0] and self.low[1] <= y <= self.high[1]
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """sysid: MAVLink system id (also the rule's and the noise's vehicle id); start: position at
+    boot; lockstep: decide a slot only on FORMATION_TICK, else every 1/slot_rate seconds."""
+
+    sysid: int
+    start: tuple[float, float]
+    seed: int = 0
+    rule: RuleParams = field(default_factory=RuleParams)
+    lockstep: bool = False
+    slot_rate: float = DEFAULT_SLOT_RATE
+    telemetry_rate: float = DEFAULT_TELEMETRY_RATE
+    arena: Arena = field(default_factory=Arena)
+
+    def __post_init__(self) -> None:
+        if self.sysid not in VEHICLE_SYSIDS:
+            raise FormationError(f"vehicle system id must be in 1..250, got {self.sysid}")
+        for name in ("slot_rate", "telemetry_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise FormationError(f"{name.replace('_', ' ')} must be > 0 Hz, got {value}")
+        if not self.arena.contains(*self.start):
+            raise FormationError(f"start {self.start} is outside the arena")
+
+
+@dataclass(frozen=True)
+class Goal:
+    """phase: the FORMATION_FOLLOW's (0 for a standard setpoint); reference: the system whose
+    relayed position plus target is the goal (0: target is the absolute goal)."""
+
+    phase: int
+    reference: int
+    target: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Seen:
+    """Another vehicle as its latest relayed state told: where it is for the next decision."""
+
+    position: np.ndarray
+    time_s: float
+    round: int
+
+
+class Vehicle:
+    """One simulated vehicle: position, goal, arming, mode, and what others' states told it."""
+
+    def __init__(self, config: VehicleConfig, now: float) -> None:
+        self.config = config
+        self.position = np.array(config.start, dtype=float)
+        self.slot = 0
+        """The next slot to decide."""
+        self.goal: Goal | None = None
+        self.newest_phase = 0
+        self.armed = False
+        self.custom_mode = 0
+        self.telemetry_period: float | None = 1.0 / config.telemetry_rate
+        self.refused: Counter[str] = Counter()
+        self.commands: Counter[str] = Counter()
+        """Commands received, by MAV_CMD name (what a GCS asked of it)."""
+        self._velocity = np.zeros(2)
+        self._held = False
+        """With the rule's latch: arrived at a fixed goal, it stays put (as the batch's held)."""
+        self._seen: dict[int, Seen] = {}
+        self._round = 0
+        self._boot_s = now
+        self.last_state = self._pending_state()
+        self._last_decided = self.last_state
+        self._handlers: dict[str, Callable[[MAVLinkMessage, float], Reply]] = {
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
+            "FORMATION_FOLLOW": self._on_follow,
+            "FORMATION_TICK": self._on_tick,
+            "FORMATION_STATE": self._on_state,
+            "COMMAND_LONG": self._on_command,
+            "REQUEST_DATA_STREAM": self._on_data_stream,
+        }
+        self._commands: dict[int, Callable[[MAVLinkMessage, float], tuple[int, Reply]]] = {
+            dialect.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
+            dialect.MAV_CMD_DO_SET_MODE: self._set_mode,
+            dialect.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+            dialect.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._send_version,
+            dialect.MAV_CMD_GET_HOME_POSITION: self._send_home,
+            dialect.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_interval,
+            dialect.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
+        }
+        self._requestable: dict[int, Callable[[float], MAVLinkMessage]] = {
+            dialect.MAVLINK_MSG_ID_HEARTBEAT: lambda t: self.heartbeat(),
+            dialect.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda t: self.version(),
+            dialect.MAVLINK_MSG_ID_HOME_POSITION: lambda t: self.home(),
+            dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.telemetry,
+            dialect.MAVLINK_MSG_ID_FORMATION_STATE: lambda t: self.last_state,
+        }
+
+    @property
+    def sysid(self) -> int:
+        return self.config.sysid
+
+    @property
+    def slot_period(self) -> float:
+        return 1.0 / self.config.slot_rate
+
+    # -- receiving ----------------------------------------------------------------------------
+
+    def receive(self, msg: MAVLinkMessage, now: float) -> Reply:
+        """Everything to send back in answer to msg (to where it came from)."""
+        handler = self._handlers.get(msg.get_type())
+        return [] if handler is None else handler(msg, now)
+
+    def _for_me(self, msg: MAVLinkMessage) -> bool:
+        return msg.target_system in (0, self.sysid)
+
+    def _refuse(self, what: str, reason: str) -> Reply:
+        self.refused[what] += 1
+        return [statustext(f"{what} refused: {reason}")]
+
+    def _take(self, goal: Goal) -> Reply:
+        """Adopt a goal; a new one is announced with a PENDING state (no move decided for it)."""
+        if goal == self.goal:
+            return []
+        self.goal = goal
+        self._held = False
+        self.last_state = self._pending_state()
+        return [self.last_state]
+
+    def _on_setpoint(self, msg: MAVLinkMessage, now: float) -> Reply:
+        if not self._for_me(msg):
+            return []
+        problem = self._setpoint_problem(msg)
+        if problem is not None:
+            return self._refuse("setpoint", problem)
+        # The pending state goes first: once POSITION_TARGET_LOCAL_NED confirms the setpoint,
+        # the state the GCS holds already refers to it.
+        return self._take(Goal(0, 0, (msg.x, msg.y))) + [self._target_echo(msg, now)]
+
+    def _setpoint_problem(self, msg: MAVLinkMessage) -> str | None:
+        if msg.coordinate_frame != dialect.MAV_FRAME_LOCAL_NED:
+            return f"frame {msg.coordinate_frame}, only MAV_FRAME_LOCAL_NED"
+        if msg.type_mask not in SETPOINT_MASKS:
+            return f"type_mask {msg.type_mask}, only 3576 or 2552"
+        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z, msg.yaw)):
+            return "not a finite position"
+        if not self.config.arena.contains(msg.x, msg.y):
+            return f"({msg.x:.1f}, {msg.y:.1f}) outside the arena"
+        return None
+
+    def _target_echo(self, msg: MAVLinkMessage, now: float) -> MAVLinkMessage:
+        """POSITION_TARGET_LOCAL_NED: the setpoint now in force, as autopilots report it."""
+        motion = (0.0,) * 6
+        return dialect.MAVLink_position_target_local_ned_message(
+            self._boot_ms(now),
+            msg.coordinate_frame,
+            msg.type_mask,
+            msg.x,
+            msg.y,
+            msg.z,
+            *motion,
+            msg.yaw,
+            0.0,
+        )
+
+    def _on_follow(self, msg: MAVLinkMessage, now: float) -> Reply:
+        if msg.target_system != self.sysid:
+            return []
+        if is_vehicle_sysid(msg.get_srcSystem()):
+            self.refused["order from a vehicle"] += 1
+            return []
+        if msg.phase < self.newest_phase:
+            self.refused["stale phase"] += 1
+            return []
+        reference = msg.reference_system
+        if reference == self.sysid or not (reference == 0 or is_vehicle_sysid(reference)):
+            return self._refuse("follow", f"reference {reference}")
+        if not (math.isfinite(msg.offset_x) and math.isfinite(msg.offset_y)):
+            return self._refuse("follow", "offset not finite")
+        if reference == 0 and not self.config.arena.contains(msg.offset_x, msg.offset_y):
+            return self._refuse("follow", "goal outside the arena")
+        self.newest_phase = msg.phase
+        return self._take(Goal(msg.phase, reference, (msg.offset_x, msg.offset_y)))
+
+    def _on_tick(self, msg: MAVLinkMessage, now: float) -> Reply:
+        if is_vehicle_sysid(msg.get_srcSystem()):
+            self.refused["tick from a vehicle"] += 1
+            return []
+        if not self.config.lockstep:
+            self.refused["tick in real time"] += 1
+            return []
+        self.newest_phase = max(self.newest_phase, msg.phase)
+        if msg.slot < self.slot:  # a repeated tick: its answer was lost
+            return [self._last_decided]
+        self.slot = msg.slot
+        return [self.decide(now)]
+
+    def _on_state(self, msg: MAVLinkMessage, now: float) -> Reply:
+        source = msg.get_srcSystem()
+        if source == self.sysid:
+            return []
+        if not is_vehicle_sysid(source):
+            self.refused["state from a non-vehicle"] += 1
+        elif not (math.isfinite(msg.next_x) and math.isfinite(msg.next_y)):
+            self.refused["state not finite"] += 1
+        else:
+            self._seen[source] = Seen(np.array([msg.next_x, msg.next_y]), now, self._round)
+        return []
+
+    def _on_data_stream(self, msg: MAVLinkMessage, now: float) -> Reply:
+        """REQUEST_DATA_STREAM (MAVProxy's stream rates): sets the position telemetry rate."""
+        streams = (dialect.MAV_DATA_STREAM_ALL, dialect.MAV_DATA_STREAM_POSITION)
+        if self._for_me(msg) and msg.req_stream_id in streams:
+            if not msg.start_stop:
+                self.telemetry_period = None
+            elif msg.req_message_rate > 0:
+                self.telemetry_period = 1.0 / msg.req_message_rate
+        return []
+
+    # -- commands -----------------------------------------------------------------------------
+
+    def _on_command(self, msg: MAVLinkMessage, now: float) -> Reply:
+        if not self._for_me(msg):
+            return []
+        entry = dialect.enums["MAV_CMD"].get(msg.command)
+        self.commands[entry.name if entry else str(msg.command)] += 1
+        handler = self._commands.get(msg.command)
+        result, extra = (UNSUPPORTED, []) if handler is None else handler(msg, now)
+        ack = dialect.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        return [ack, *extra]
+
+    def _deny(self, reason: str) -> tuple[int, Reply]:
+        return DENIED, self._refuse("command", reason)
+
+    def _arm_disarm(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        if msg.param1 not in (0.0, 1.0):
+            return self._deny(f"arm/disarm param1 {msg.param1}")
+        self.armed = msg.param1 == 1.0
+        return ACCEPTED, []
+
+    def _set_mode(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        mode = msg.param2
+        if not (math.isfinite(mode) and 0 <= mode < 2**32 and mode == int(mode)):
+            return self._deny(f"mode {mode}")
+        self.custom_mode = int(mode)
+        return ACCEPTED, []
+
+    def _send_version(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        return ACCEPTED, [self.version()]
+
+    def _send_home(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        return ACCEPTED, [self.home()]
+
+    def _request_message(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        if not math.isfinite(msg.param1):
+            return self._deny("message id not finite")
+        make = self._requestable.get(int(msg.param1))
+        return (UNSUPPORTED, []) if make is None else (ACCEPTED, [make(now)])
+
+    def _set_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        if not (math.isfinite(msg.param1) and math.isfinite(msg.param2)):
+            return self._deny("interval not finite")
+        if int(msg.param1) != dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return UNSUPPORTED, []
+        interval_us = msg.param2
+        if interval_us == -1:
+            self.telemetry_period = None
+        elif interval_us == 0:
+            self.telemetry_period = 1.0 / self.config.telemetry_rate
+        elif interval_us >= MIN_TELEMETRY_INTERVAL_US:
+            self.telemetry_period = interval_us / 1e6
+        else:
+            return self._deny(f"interval {interval_us} us")
+        return ACCEPTED, []
+
+    def _get_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """MESSAGE_INTERVAL: -1 disabled, 0 not available, else the interval in microseconds."""
+        if not math.isfinite(msg.param1):
+            return self._deny("message id not finite")
+        periods = {
+            dialect.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+            dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.telemetry_period,
+        }
+        msgid = int(msg.param1)
+        period = periods.get(msgid, 0.0)
+        interval = -1 if period is None else round(period * 1e6)
+        return ACCEPTED, [dialect.MAVLink_message_interval_message(msgid, interval)]
+
+    # -- the follower rule --------------------------------------------------------------------
+
+    def decide(self, now: float) -> MAVLinkMessage:
+        """Decide and make this slot's move; returns the FORMATION_STATE that announces it."""
+        goal, stale = self._goal_position(now)
+        flags = (FLAG["has_goal"] if self.goal is not None else 0) | (FLAG["stale"] if stale else 0)
+        move = np.zeros(2)
+        if goal is not None and self.armed:
+            ids, positions = self._neighbours(now)
+            moves, arrived = slot_moves(
+                np.array([self.sysid]),
+                self.position[None, :],
+                goal[None, :],
+                ids[None, :],
+                positions[None, :, :],
+                np.ones((1, len(ids)), dtype=bool),
+                self.slot,
+                self.config.seed,
+                self.config.rule,
+                np.array([self._held]),
+            )
+            fixed = np.array([self.goal.reference == 0])
+            self._held = bool(holds(arrived, fixed, self.config.rule)[0])
+            move = moves[0]
+            if arrived[0]:
+                flags |= FLAG["settled"]
+            elif not move.any():
+                flags |= FLAG["waiting"]
+        before, self.position = self.position, self.position + move
+        self._velocity = move * self.config.slot_rate
+        state = self._state(before, self.position, flags)
+        self.slot += 1
+        self._round += 1
+        self.last_state = self._last_decided = state
+        return state
+
+    def _goal_position(self, now: float) -> tuple[np.ndarray | None, bool]:
+        """The true current goal as this vehicle knows it, and whether its reference is stale."""
+        goal = self.goal
+        if goal is None:
+            return None, False
+        target = np.array(goal.target)
+        if goal.reference == 0:
+            return target, False
+        seen = self._seen.get(goal.reference)
+        if seen is None:
+            return None, True
+        return seen.position + target, not self._fresh(seen, now)
+
+    def _fresh(self, seen: Seen, now: float) -> bool:
+        """Lockstep: relayed since the last decision; real time: within FRESH_SLOTS periods."""
+        if self.config.lockstep:
+            return seen.round == self._round
+        return now - seen.time_s <= FRESH_SLOTS * self.slot_period
+
+    def _neighbours(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Ids (k,) and positions (k, 2) of the vehicles whose fresh states reached it."""
+        fresh = sorted(s for s, seen in self._seen.items() if self._fresh(seen, now))
+        positions = [self._seen[s].position for s in fresh]
+        return np.array(fresh, dtype=int), np.array(positions).reshape(len(fresh), 2)
+
+    # -- messages it sends --------------------------------------------------------------------
+
+    def _state(self, at: np.ndarray, then: np.ndarray, flags: int) -> MAVLinkMessage:
+        phase = 0 if self.goal is None else self.goal.phase
+        return dialect.MAVLink_formation_state_message(
+            self.slot, phase, at[0], at[1], then[0], then[1], flags
+        )
+
+    def _pending_state(self) -> MAVLinkMessage:
+        flags = FLAG["pending"] | (FLAG["has_goal"] if self.goal is not None else 0)
+        return self._state(self.position, self.position, flags)
+
+    def _boot_ms(self, now: float) -> int:
+        return int((now - self._boot_s) * 1000) & 0xFFFFFFFF
+
+    def heartbeat(self) -> MAVLinkMessage:
+        """HEARTBEAT as a quadrotor; armed state and mode in base_mode and custom_mode."""
+        armed = dialect.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        return heartbeat(
+            dialect.MAV_TYPE_QUADROTOR,
+            dialect.MAV_AUTOPILOT_GENERIC,
+            dialect.MAV_STATE_ACTIVE if self.armed else dialect.MAV_STATE_STANDBY,
+            base_mode=dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed,
+            custom_mode=self.custom_mode,
+        )
+
+    def telemetry(self, now: float) -> MAVLinkMessage:
+        """LOCAL_POSITION_NED: position and the last slot's velocity (planar: z = 0)."""
+        x, y = self.position
+        vx, vy = self._velocity
+        return dialect.MAVLink_local_position_ned_message(
+            self._boot_ms(now), x, y, 0.0, vx, vy, 0.0
+        )
+
+    def version(self) -> MAVLinkMessage:
+        """AUTOPILOT_VERSION: MAVLink 2 and local position setpoints."""
+        major, minor, patch = FIRMWARE_VERSION
+        capabilities = (
+            dialect.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | dialect.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        )
+        software = (major << 24) | (minor << 16) | (patch << 8) | dialect.FIRMWARE_VERSION_TYPE_DEV
+        return dialect.MAVLink_autopilot_version_message(
+            capabilities, software, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid
+        )
+
+    def home(self) -> MAVLinkMessage:
+        """HOME_POSITION: the start position in the local frame (no geodetic origin: 0, 0, 0)."""
+        x, y = self.config.start
+        return dialect.MAVLink_home_position_message(
+            0, 0, 0, x, y, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
+        )
+
+    def report(self) -> dict:
+        """The final state, exact: float64 position, next slot, refusals by reason."""
+        return {
+            "sysid": self.sysid,
+            "slot": self.slot,
+            "position": [float(v) for v in self.position],
+            "armed": self.armed,
+            "refused": dict(self.refused),
+            "commands": dict(self.commands),
+        }
