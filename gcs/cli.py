@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import re
 import sys
 
-from gcs.commands import experiment, gcs, launch, plan, replay, simulate, vehicle
 from gcs.errors import FormationError
 
-COMMANDS = (plan, simulate, experiment, replay, vehicle, gcs, launch)
+COMMANDS = ("plan", "simulate", "experiment", "replay", "vehicle", "gcs", "launch")
+"""Modules of gcs.commands, each with `add_parser(subparsers)` and `run(args)`."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -24,19 +25,24 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of `only` one: a vehicle process, say, then does not
+    import the experiments or the recorder."""
     parser = Parser(
         prog="formation", description="Formation-flight ground station and swarm simulator."
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for command in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
+        command = importlib.import_module(f"gcs.commands.{name}")
         command.add_parser(subparsers).set_defaults(run=command.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; bad input prints one line naming the problem and exits 2."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(first if first in COMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return args.run(args) or 0

@@ -77,3 +77,26 @@ class EventLines(NullObserver):
 
     def event(self, time_s: float, kind: str, data: dict) -> None:
         print(json.dumps({"time_s": time_s, "event": kind} | data), file=self._stream, flush=True)
+
+
+class Observers:
+    """Several observers as one: each call goes to every one, in order."""
+
+    def __init__(self, *observers: Observer) -> None:
+        self._observers = observers
+
+    def frame(self, direction, time_s, peer, raw, msg) -> None:
+        for observer in self._observers:
+            observer.frame(direction, time_s, peer, raw, msg)
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        for observer in self._observers:
+            observer.event(time_s, kind, data)
+
+    def scene(self, time_s, positions, goals, slots, references) -> None:
+        for observer in self._observers:
+            observer.scene(time_s, positions, goals, slots, references)
+
+    def close(self) -> None:
+        for observer in self._observers:
+            observer.close()

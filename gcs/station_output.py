@@ -11,10 +11,9 @@ from vehicle_sim.batch import REPORT_NAMES
 COLUMNS = (*REPORT_NAMES, "wall_s")
 
 
-def results_json(results: Sequence[PhaseResult]) -> dict:
-    """{"phases": [{name, wall_s, and the PhaseReport fields}], "log": None}: "log" will be the
-    recording's path once recording exists."""
-    return {"phases": [r.as_dict() for r in results], "log": None}
+def results_json(results: Sequence[PhaseResult], log: str | None) -> dict:
+    """{"phases": [{name, wall_s, and the PhaseReport fields}], "log": the recording's path}."""
+    return {"phases": [r.as_dict() for r in results], "log": log}
 
 
 def results_table(results: Sequence[PhaseResult]) -> str:

@@ -131,13 +131,15 @@ class Child:
 
 
 @pytest.fixture(name="spawn")
-def spawn_fixture() -> Iterator[Callable[..., Child]]:
-    """Start `formation` children (spawn(*args)) or other tools (spawn(command=[...])); every
-    one is killed when the test ends."""
+def spawn_fixture(tmp_path) -> Iterator[Callable[..., Child]]:
+    """Start `formation` children (spawn(*args)) or other tools (spawn(command=[...])), by
+    default in the test's temporary directory (so recordings land in its logs/); every one is
+    killed when the test ends."""
     children: list[Child] = []
 
     def start(*args: str, command: list[str] | None = None, cwd: str | None = None) -> Child:
-        child = Child(CLI + [str(a) for a in args] if command is None else command, cwd)
+        command = CLI + [str(a) for a in args] if command is None else command
+        child = Child(command, cwd or str(tmp_path))
         children.append(child)
         return child
 

@@ -15,6 +15,7 @@ from test_process_harness import (
     spawn_fixture,  # noqa: F401 (a fixture)
 )
 
+from gcs.recording.reader import read_recording
 from gcs.station_output import COLUMNS
 from vehicle_sim.batch import REPORT_NAMES
 
@@ -51,12 +52,17 @@ def assert_all_gone(pids: list[int]) -> None:
         time.sleep(0.05)
 
 
-def test_the_paper_scenario_with_seven_vehicles_in_real_time(spawn):
+def test_the_paper_scenario_with_seven_vehicles_in_real_time(spawn, tmp_path):
     launch = spawn("launch", "--vehicles=7", "--slot-rate=20", "--json")
     assert launch.wait(timeout=180) == 0, "\n".join(launch.stderr.lines)
     result = json.loads(launch.stdout.lines[-1])
-    assert set(result) == {"phases", "log"} and result["log"] is None
+    assert set(result) == {"phases", "log"}
     phases = result["phases"]
+    recording = read_recording(tmp_path / result["log"])
+    assert recording.finished and not recording.problems
+    finished = [e.data for e in recording.events if e.kind == "phase_finished"]
+    assert [e["name"] for e in finished] == [p["name"] for p in phases]
+    assert len(recording.frames) > 1000 and recording.scenes
     assert [p["name"] for p in phases] == [
         "square (leader)",
         "circle (center)",

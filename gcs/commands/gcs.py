@@ -10,9 +10,10 @@ import sys
 from gcs.commands.options import add_rule_options, point, sim_params
 from gcs.errors import FormationError
 from gcs.plan import MODES
+from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.scenario import PAPER, Scenario, Step, scenario_named
 from gcs.station import Station, StationConfig, StationError
-from gcs.station_observer import EventLines, NullObserver
+from gcs.station_observer import EventLines, Observers
 from gcs.station_options import add_process_options
 from gcs.station_output import results_json, results_table
 from protocol.errors import LinkError
@@ -35,6 +36,12 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
         help=f"a vehicle silent this long is lost (default {LOST_AFTER_S:g})",
     )
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    parser.add_argument(
+        "--log",
+        metavar="PATH",
+        help="the MCAP recording of every frame (default logs/formation-DATE-TIME.mcap)",
+    )
+    parser.add_argument("--no-log", action="store_true", help="record nothing")
     add_process_options(parser)
     add_rule_options(parser)
 
@@ -62,8 +69,27 @@ def sized(scenario: Scenario, vehicles: int | None) -> Scenario:
     return dataclasses.replace(scenario, vehicles=n)
 
 
-def print_results(results, as_json: bool) -> None:
-    print(json.dumps(results_json(results)) if as_json else results_table(results))
+def open_recorder(args: argparse.Namespace, link: str) -> Recorder | None:
+    """The run's recorder (None with --no-log); it finishes the file on SIGINT and SIGTERM."""
+    if args.no_log:
+        return None
+    parameters = {k: v for k, v in vars(args).items() if k not in ("run", "signing_key")}
+    recorder = Recorder(
+        args.log or log_path(), parameters=parameters, seed=getattr(args, "seed", None), link=link
+    )
+    finish_on_signals(recorder)
+    return recorder
+
+
+def observers(recorder: Recorder | None, *others) -> Observers:
+    return Observers(*([] if recorder is None else [recorder]), *others)
+
+
+def print_results(results, as_json: bool, recorder: Recorder | None) -> None:
+    log = None if recorder is None else str(recorder.path)
+    print(json.dumps(results_json(results, log)) if as_json else results_table(results))
+    if recorder is not None:
+        print(f"formation: recording {log}", file=sys.stderr)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -119,7 +145,9 @@ def run(args: argparse.Namespace) -> int:
         raise FormationError(str(exc)) from None
     host, port = link.local_address[:2]
     print(f"formation gcs: listening on udpin:{host}:{port}", file=sys.stderr, flush=True)
-    observer = EventLines(sys.stderr) if args.events else NullObserver()
+    address = f"udpin:{host}:{port}"
+    recorder = open_recorder(args, address)
+    observer = observers(recorder, *([EventLines(sys.stderr)] if args.events else []))
     station = Station(link, config, observer)
     try:
         results = station.run(scenario)
@@ -130,5 +158,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation gcs: link {json.dumps(station.summary())}", file=sys.stderr, flush=True)
         observer.close()
         link.close()
-    print_results(results, args.json)
+    print_results(results, args.json, recorder)
     return 0

@@ -5,12 +5,18 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gcs.commands.gcs import add_station_options, print_results, sized, station_config
+from gcs.commands.gcs import (
+    add_station_options,
+    observers,
+    open_recorder,
+    print_results,
+    sized,
+    station_config,
+)
 from gcs.errors import FormationError
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.scenario import scenario_named
 from gcs.station import StationError
-from gcs.station_observer import NullObserver
 from gcs.station_options import add_vehicle_options
 from protocol.errors import LinkError
 
@@ -35,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if not args.telemetry_rate > 0:
         raise FormationError(f"--telemetry-rate must be > 0, got {args.telemetry_rate}")
-    observer = NullObserver()
+    recorder = open_recorder(args, "udpin:127.0.0.1 (launcher)")
+    observer = observers(recorder)
     try:
         results = launch(scenario, config, observer)
     except LinkError as exc:
@@ -45,5 +52,5 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         observer.close()
-    print_results(results, args.json)
+    print_results(results, args.json, recorder)
     return 0
