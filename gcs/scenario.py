@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from gcs import formations
 from gcs.errors import FormationError
-from gcs.plan import MODES
+from gcs.plan import MODES, Phase, form_phase, plan_conversion
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,21 @@ class Scenario:
 
     def formation(self, step: Step) -> formations.Formation:
         return formations.make(step.formation, self.vehicles, self.area)
+
+
+def phases_of(
+    step: Step, formation: formations.Formation, reported: Callable[[], np.ndarray]
+) -> Iterator[Phase]:
+    """The phases of one conversion, as `vehicle_sim.batch.simulate_conversion` flies them: the
+    plan from the reported positions, an approach phase as planned, every forming phase planned
+    again from the positions reported when it starts."""
+    center = None if step.center is None else np.array(step.center)
+    plan = plan_conversion(reported(), formation, step.mode, center, step.leader, step.d0)
+    for planned in plan.phases:
+        if planned.kind == "approach":
+            yield planned
+        else:
+            yield form_phase(reported(), formation, planned.kind, center=center, leader=step.leader)
 
 
 PAPER = Scenario(

@@ -20,11 +20,10 @@ import numpy as np
 from gcs.formations import Formation
 from gcs.orders import Orders, goals, orders_for
 from gcs.plan import Phase
-from gcs.scenario import Scenario
+from gcs.scenario import Scenario, phases_of
 from gcs.station_observer import NullObserver, Observer
-from gcs.station_orders import acknowledged, is_follow, order_messages, phases_of
+from gcs.station_orders import acknowledged, is_follow, order_messages
 from gcs.station_swarm import PENDING, Swarm, Tracked
-from gcs.station_tally import PhaseTally
 from protocol.link import Link, Received
 from protocol.mavlink import (
     HEARTBEAT_PERIOD_S,
@@ -34,10 +33,11 @@ from protocol.mavlink import (
     dialect,
 )
 from protocol.messages import heartbeat
-from vehicle_sim.batch import PhaseReport, SimParams
+from vehicle_sim.batch import SimParams
 from vehicle_sim.neighbours import neighbours, sensing_radius
 from vehicle_sim.process import Timer
 from vehicle_sim.process_core import DEFAULT_SLOT_RATE
+from vehicle_sim.report import PhaseReport, PhaseTally
 
 ORDER_PERIOD_S = 0.4
 """Orders are re-sent this often: setpoints streamed above 2 Hz, FORMATION_FOLLOW until

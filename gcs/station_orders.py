@@ -3,32 +3,13 @@ as MAVLink (FORMATION_FOLLOW in leader mode, standard position setpoints otherwi
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Sequence
 
-import numpy as np
-
-from gcs.formations import Formation
 from gcs.orders import Orders
-from gcs.plan import Phase, form_phase, plan_conversion
-from gcs.scenario import Step
+from gcs.plan import Phase
 from gcs.station_swarm import HAS_GOAL, Tracked
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, dialect
 from protocol.messages import position_target
-
-
-def phases_of(
-    step: Step, formation: Formation, reported: Callable[[], np.ndarray]
-) -> Iterator[Phase]:
-    """The phases of one conversion, as `vehicle_sim.batch.simulate_conversion` flies them: the
-    plan from the reported positions, an approach phase as planned, every forming phase planned
-    again from the positions reported when it starts."""
-    center = None if step.center is None else np.array(step.center)
-    plan = plan_conversion(reported(), formation, step.mode, center, step.leader, step.d0)
-    for planned in plan.phases:
-        if planned.kind == "approach":
-            yield planned
-        else:
-            yield form_phase(reported(), formation, planned.kind, center=center, leader=step.leader)
 
 
 def order_messages(

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from gcs.station import PhaseResult
 from gcs.tables import format_table
-from vehicle_sim.batch import REPORT_NAMES
+from vehicle_sim.report import REPORT_NAMES
 
 COLUMNS = (*REPORT_NAMES, "wall_s")
 

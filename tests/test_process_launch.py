@@ -17,7 +17,7 @@ from test_process_harness import (
 
 from gcs.recording.reader import read_recording
 from gcs.station_output import COLUMNS
-from vehicle_sim.batch import REPORT_NAMES
+from vehicle_sim.report import REPORT_NAMES
 
 PHASE_KEYS = {"name", "wall_s", *REPORT_NAMES}
 

@@ -6,18 +6,19 @@ re-planning each forming phase from the positions the swarm actually reached.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcs.errors import FormationError
 from gcs.formations import Formation
 from gcs.orders import Orders, goals, on_the_wire, orders_for
-from gcs.plan import Phase, form_phase, plan_conversion
-from gcs.scenario import Scenario
+from gcs.plan import Phase
+from gcs.scenario import Scenario, Step, phases_of
 from vehicle_sim.follower_rule import holds, slot_moves
 from vehicle_sim.neighbours import neighbours, sensing_radius
 from vehicle_sim.params import RuleParams
+from vehicle_sim.report import PhaseReport, PhaseTally
 
 
 @dataclass(frozen=True)
@@ -38,26 +39,6 @@ class SimParams:
             raise FormationError("max_slots and hold must be at least 1")
 
 
-@dataclass(frozen=True)
-class PhaseReport:
-    """One phase's figures, under the names every report of the project uses."""
-
-    name: str
-    estimated_cost: float
-    practical_cost: float
-    formation_bias: float
-    slots: int
-    min_separation: float
-    collisions: int
-    reached: bool
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-REPORT_NAMES = tuple(f.name for f in fields(PhaseReport) if f.name != "name")
-
-
 @dataclass
 class PhaseRun:
     """A phase's report, trajectory (slots + 1, n, 2), orders and final goals."""
@@ -74,10 +55,8 @@ class SlotState:
     """What the simulator tracks across the slots of one phase."""
 
     positions: np.ndarray
-    path_length: np.ndarray
+    tally: PhaseTally
     held: np.ndarray | None = None
-    min_separation: float = np.inf
-    collided: set = field(default_factory=set)
 
 
 def vehicle_ids(n: int) -> np.ndarray:
@@ -91,7 +70,7 @@ def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimPara
     ids = vehicle_ids(len(positions))
     relayed = on_the_wire(positions)
     index, present = neighbours(relayed, sensing_radius(rule))
-    _track_separation(state, positions[index] - positions[:, None, :], index, present, params)
+    state.tally.observe(positions, index, present, params.collision_distance)
     current_goals = goals(orders, relayed)
     moves, arrived = slot_moves(
         ids,
@@ -107,18 +86,8 @@ def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimPara
     )
     state.held = holds(arrived, orders.reference < 0, rule)
     state.positions = positions + moves
-    state.path_length += np.hypot(moves[:, 0], moves[:, 1])
+    state.tally.path_length += np.hypot(moves[:, 0], moves[:, 1])
     return bool(arrived.all())
-
-
-def _track_separation(state: SlotState, true_offsets, index, present, params: SimParams) -> None:
-    """Smallest true distance so far, and the pairs that came closer than the collision distance."""
-    collision = params.collision_distance
-    gap = np.where(present, np.linalg.norm(true_offsets, axis=-1), np.inf)
-    if gap.size:
-        state.min_separation = min(state.min_separation, float(gap.min()))
-    for i, j in zip(*np.nonzero(gap < collision), strict=True):
-        state.collided.add((min(i, index[i, j]), max(i, index[i, j])))
 
 
 def run_phase(
@@ -131,7 +100,7 @@ def run_phase(
 ) -> PhaseRun:
     """Run one phase's orders until the formation is reached or max_slots."""
     orders = orders_for(phase, formation, on_the_wire(positions))
-    state = SlotState(np.array(positions, dtype=float), np.zeros(len(positions)))
+    state = SlotState(np.array(positions, dtype=float), PhaseTally.start(len(positions)))
     trajectory = [state.positions]
     calm = 0
     for slot in range(first_slot, first_slot + params.max_slots):
@@ -141,28 +110,15 @@ def run_phase(
             break
     final = state.positions
     final_goals = goals(orders, final)
-    if not np.isfinite(state.min_separation):
-        state.min_separation = _exact_min_separation(final)
-    report = PhaseReport(
-        name=phase.name,
-        estimated_cost=float(phase.estimated_cost),
-        practical_cost=float(np.sum(state.path_length**2)),
-        formation_bias=float(np.mean(np.linalg.norm(final - final_goals, axis=1))),  # eq 13, 14
-        slots=len(trajectory) - 1,
-        min_separation=float(state.min_separation),
-        collisions=len(state.collided),
-        reached=calm >= params.hold,
+    report = state.tally.report(
+        phase.name,
+        phase.estimated_cost,
+        final,
+        final_goals,
+        len(trajectory) - 1,
+        calm >= params.hold,
     )
     return PhaseRun(phase, report, np.array(trajectory), orders, final_goals)
-
-
-def _exact_min_separation(positions: np.ndarray) -> float:
-    from scipy.spatial import cKDTree
-
-    if len(positions) < 2:
-        return float("inf")
-    distance, _ = cKDTree(positions).query(positions, k=2)
-    return float(distance[:, 1].min())
 
 
 def simulate_conversion(
@@ -181,12 +137,14 @@ def simulate_conversion(
     from positions as reported over the link."""
     params = params or SimParams()
     positions = np.asarray(start, dtype=float)
-    plan = plan_conversion(on_the_wire(positions), formation, mode, center, leader, d0)
+    step_ = Step(formation.name, mode, None if center is None else tuple(center), leader, d0)
     slot, runs = first_slot, []
-    for phase in plan.phases:
-        if phase.kind != "approach":
-            reported = on_the_wire(positions)
-            phase = form_phase(reported, formation, phase.kind, center=center, leader=leader)
+
+    def reported() -> np.ndarray:
+        """Where the GCS believes the swarm is now (positions as reported over the link)."""
+        return on_the_wire(positions)
+
+    for phase in phases_of(step_, formation, reported):
         run = run_phase(positions, phase, formation, params, seed, slot)
         runs.append(run)
         positions, slot = run.trajectory[-1], slot + run.report.slots

@@ -12,7 +12,8 @@ from gcs.commands.options import (
     sim_params,
 )
 from gcs.tables import format_table
-from vehicle_sim.batch import REPORT_NAMES, simulate_conversion
+from vehicle_sim.batch import simulate_conversion
+from vehicle_sim.report import REPORT_NAMES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -18,7 +18,8 @@ from gcs.experiments.running import Config, TrialRunner, trial_seeds
 from gcs.orders import on_the_wire
 from gcs.plan import Phase
 from gcs.positions import random_start
-from vehicle_sim.batch import REPORT_NAMES, PhaseReport, SimParams, run_phase
+from vehicle_sim.batch import SimParams, run_phase
+from vehicle_sim.report import REPORT_NAMES, PhaseReport
 
 VEHICLES, AREA = 15, 28800.0
 CASES = (("square", "leader"), ("circle", "center"))

@@ -10,7 +10,8 @@ from gcs.experiments.output import Table, cost, markdown_table, number, yes_no
 from gcs.experiments.running import Config, TrialRunner
 from gcs.positions import random_start
 from gcs.scenario import PAPER, Step
-from vehicle_sim.batch import REPORT_NAMES, PhaseRun, SimParams, simulate_scenario
+from vehicle_sim.batch import PhaseRun, SimParams, simulate_scenario
+from vehicle_sim.report import REPORT_NAMES
 
 # The paper's estimated / practical cost for each conversion of PAPER, in order.
 PAPER_COSTS = ((72000.0, 150860.0), (27211.0, 27470.0), (15642.0, 15652.0), (2.71e6, 2.76e6))

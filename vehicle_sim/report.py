@@ -1,19 +1,37 @@
-"""A phase's figures as its slots go by, under the batch simulator's definitions.
+"""A phase's figures (`PhaseReport`) and their tally as the slots go by.
 
-`vehicle_sim.batch.run_phase` computes the same figures from true positions; the GCS has only
-the positions the vehicles report, so it tallies those. These are pure functions over arrays,
-meant to serve both (the batch keeps private copies of `close_pairs` and
-`exact_min_separation` today).
+The batch simulator tallies true positions, the GCS the positions the vehicles report; both use
+these definitions: practical cost = sum over vehicles of the squared length of the path flown,
+formation bias = mean distance to the final goals (eq 13, 14), min_separation = smallest
+distance between two vehicles, collisions = distinct pairs closer than the collision distance.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from vehicle_sim.batch import PhaseReport
+
+@dataclass(frozen=True)
+class PhaseReport:
+    """One phase's figures, under the names every report of the project uses."""
+
+    name: str
+    estimated_cost: float
+    practical_cost: float
+    formation_bias: float
+    slots: int
+    min_separation: float
+    collisions: int
+    reached: bool
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+REPORT_NAMES = tuple(f.name for f in fields(PhaseReport) if f.name != "name")
 
 
 def close_pairs(
