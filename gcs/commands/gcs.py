@@ -7,7 +7,7 @@ import dataclasses
 import json
 import sys
 
-from gcs.commands.options import add_rule_options, point, sim_params
+from gcs.commands.options import add_sim_options, point, sim_params
 from gcs.errors import FormationError
 from gcs.plan import MODES
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
@@ -43,7 +43,7 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-log", action="store_true", help="record nothing")
     add_process_options(parser)
-    add_rule_options(parser)
+    add_sim_options(parser)
 
 
 def station_config(args: argparse.Namespace, vehicles: int, wait_s: float | None) -> StationConfig:

@@ -65,7 +65,7 @@ def formation_and_start(args: argparse.Namespace) -> tuple[formations.Formation,
 
 
 def add_rule_options(parser: argparse.ArgumentParser) -> None:
-    """The follower rule's and the simulator's parameters; defaults are the paper's."""
+    """The follower rule's parameters; defaults are the paper's."""
     rule = RuleParams()
     group = parser.add_argument_group("follower rule and sensing (defaults: the paper's)")
     group.add_argument("--radius", type=float, default=rule.radius, help="R of the disc R_m")
@@ -81,17 +81,22 @@ def add_rule_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--latch", action="store_true", help="stop for good in the innermost ring (eq 12 literally)"
     )
+
+
+def add_sim_options(parser: argparse.ArgumentParser) -> None:
+    """The rule's parameters and how a phase is judged: collisions and the slot limit."""
+    add_rule_options(parser)
     sim = SimParams()
+    group = parser.add_argument_group("phases")
     group.add_argument("--collision-distance", type=float, default=sim.collision_distance)
     group.add_argument("--max-slots", type=int, default=sim.max_slots)
 
 
-def sim_params(args: argparse.Namespace) -> SimParams:
-    """The SimParams the rule options describe (FormationError on nonsense)."""
-    rings = args.rings if args.bits is None else round(2**args.bits)
-    rule = RuleParams(
+def rule_params(args: argparse.Namespace) -> RuleParams:
+    """The RuleParams the rule options describe (FormationError on nonsense)."""
+    return RuleParams(
         radius=args.radius,
-        rings=rings,
+        rings=args.rings if args.bits is None else round(2**args.bits),
         sectors=args.sectors,
         u_max=args.u_max,
         safety=args.safety,
@@ -101,4 +106,8 @@ def sim_params(args: argparse.Namespace) -> SimParams:
         l0=args.l0,
         latch=args.latch,
     )
-    return SimParams(rule, args.collision_distance, args.max_slots)
+
+
+def sim_params(args: argparse.Namespace) -> SimParams:
+    """The SimParams the options of `add_sim_options` describe (FormationError on nonsense)."""
+    return SimParams(rule_params(args), args.collision_distance, args.max_slots)

@@ -7,7 +7,7 @@ import json
 
 from gcs.commands.options import (
     add_formation_options,
-    add_rule_options,
+    add_sim_options,
     formation_and_start,
     sim_params,
 )
@@ -20,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("simulate", help="simulate one conversion in-process")
     add_formation_options(parser)
     parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 66)")
-    add_rule_options(parser)
+    add_sim_options(parser)
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
     parser.add_argument("--plot", metavar="PNG", help="draw trajectories, slots and goals")
     return parser

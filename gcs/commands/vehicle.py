@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from gcs.commands.options import add_rule_options, point, sim_params
+from gcs.commands.options import add_rule_options, point, rule_params
 from gcs.errors import FormationError
 from gcs.positions import random_start
 from gcs.station_options import add_process_options, add_vehicle_options
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         sysid=args.sysid,
         start=(float(start[0]), float(start[1])),
         seed=args.seed,
-        rule=sim_params(args).rule,
+        rule=rule_params(args),
         lockstep=args.lockstep,
         slot_rate=args.slot_rate,
         telemetry_rate=args.telemetry_rate,
