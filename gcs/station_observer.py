@@ -79,6 +79,37 @@ class EventLines(NullObserver):
         print(json.dumps({"time_s": time_s, "event": kind} | data), file=self._stream, flush=True)
 
 
+class ProgressLines(NullObserver):
+    """A line per step, for a person watching: vehicles found or lost, phases started and
+    finished with their figures."""
+
+    def __init__(self, stream: TextIO, prefix: str) -> None:
+        self._stream = stream
+        self._prefix = prefix
+        self._found: set[int] = set()
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        line = self._line(kind, data)
+        if line:
+            print(f"{self._prefix}: {line}", file=self._stream, flush=True)
+
+    def _line(self, kind: str, data: dict) -> str | None:
+        if kind == "vehicle_found":
+            self._found.add(data["sysid"])
+            return f"vehicle {data['sysid']} found ({len(self._found)} so far)"
+        if kind == "vehicle_lost":
+            return f"vehicle {data['sysid']} lost (silent {data['silent_s']:.1f} s)"
+        if kind == "phase_started":
+            return f"phase {data['phase']} ({data['name']}) started"
+        if kind == "phase_finished":
+            outcome = "reached" if data["reached"] else "NOT reached"
+            return (
+                f"phase {data['phase']} ({data['name']}) {outcome} in {data['slots']} slots, "
+                f"{data['wall_s']:.1f} s, {data['collisions']} collisions"
+            )
+        return None
+
+
 class Observers:
     """Several observers as one: each call goes to every one, in order."""
 

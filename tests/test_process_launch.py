@@ -87,6 +87,11 @@ def test_a_scenario_file_in_lockstep_with_signing_prints_a_table(spawn, tmp_path
     assert header.split() == ["phase", *COLUMNS]
     assert [row.split()[0] for row in rows] == ["circle", "line"]
     assert all(row.split()[-2] == "True" for row in rows)
+    progress = [line for line in launch.stderr.lines if line.startswith("formation launch: ")]
+    assert sum("found" in line for line in progress) == 4
+    assert any(
+        line.startswith("formation launch: phase 2 (line (leader)) reached") for line in progress
+    )
 
 
 def test_ctrl_c_stops_every_vehicle_it_started(spawn):

@@ -13,7 +13,7 @@ from gcs.plan import MODES
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.scenario import PAPER, Scenario, Step, scenario_named
 from gcs.station import Station, StationConfig, StationError
-from gcs.station_observer import EventLines, Observers
+from gcs.station_observer import EventLines, Observers, ProgressLines
 from gcs.station_options import add_process_options
 from gcs.station_output import results_json, results_table
 from protocol.errors import LinkError
@@ -147,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"formation gcs: listening on udpin:{host}:{port}", file=sys.stderr, flush=True)
     address = f"udpin:{host}:{port}"
     recorder = open_recorder(args, address)
-    observer = observers(recorder, *([EventLines(sys.stderr)] if args.events else []))
+    shown = EventLines(sys.stderr) if args.events else ProgressLines(sys.stderr, "formation gcs")
+    observer = observers(recorder, shown)
     station = Station(link, config, observer)
     try:
         results = station.run(scenario)

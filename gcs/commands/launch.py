@@ -17,6 +17,7 @@ from gcs.errors import FormationError
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.scenario import scenario_named
 from gcs.station import StationError
+from gcs.station_observer import ProgressLines
 from gcs.station_options import add_vehicle_options
 from protocol.errors import LinkError
 
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.telemetry_rate > 0:
         raise FormationError(f"--telemetry-rate must be > 0, got {args.telemetry_rate}")
     recorder = open_recorder(args, "udpin:127.0.0.1 (launcher)")
-    observer = observers(recorder)
+    observer = observers(recorder, ProgressLines(sys.stderr, "formation launch"))
     try:
         results = launch(scenario, config, observer)
     except LinkError as exc:
