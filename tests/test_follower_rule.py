@@ -181,3 +181,15 @@ def test_only_the_latching_rule_holds_and_only_fixed_goals():
     fixed = np.array([True, False, True])
     assert holds(arrived, fixed, RuleParams(latch=True)).tolist() == [True, False, False]
     assert not holds(arrived, fixed, RULE).any()
+
+
+def test_an_arrived_neighbour_with_the_right_of_way_is_kept_only_the_safety_distance():
+    to_goal = np.array([0.0, -50.0])
+    steps, _ = candidate_steps(np.array([to_goal]), RULE)
+    inward = steps[0, 0]
+    obstacle = np.array([[inward + np.array([RULE.safety + 1.0, 0.0])]])
+    args = (np.array([5]), np.array([to_goal]), obstacle, np.array([[3]]), np.ones((1, 1), bool))
+    moving, _ = follower_moves(*args, RULE, neighbour_arrived=np.array([[False]]))
+    stopped, _ = follower_moves(*args, RULE, neighbour_arrived=np.array([[True]]))
+    assert moving[0] != pytest.approx(inward)
+    assert stopped[0] == pytest.approx(inward)

@@ -57,6 +57,7 @@ class SlotState:
     positions: np.ndarray
     tally: PhaseTally
     held: np.ndarray | None = None
+    arrived: np.ndarray | None = None
 
 
 def vehicle_ids(n: int) -> np.ndarray:
@@ -72,18 +73,12 @@ def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimPara
     index, present = neighbours(relayed, sensing_radius(rule))
     state.tally.observe(positions, index, present, params.collision_distance)
     current_goals = goals(orders, relayed)
+    last_arrived = np.zeros(len(ids), bool) if state.arrived is None else state.arrived
     moves, arrived = slot_moves(
-        ids,
-        positions,
-        current_goals,
-        ids[index],
-        relayed[index],
-        present,
-        slot,
-        seed,
-        rule,
-        state.held,
-    )
+        ids, positions, current_goals, ids[index], relayed[index], present, slot, seed, rule,
+        state.held, last_arrived[index],
+    )  # fmt: skip
+    state.arrived = arrived
     state.held = holds(arrived, orders.reference < 0, rule)
     state.positions = positions + moves
     state.tally.path_length += np.hypot(moves[:, 0], moves[:, 1])

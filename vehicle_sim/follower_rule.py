@@ -13,7 +13,10 @@ process for itself (m = 1). What the paper leaves open, decided here (docs/follo
 - A step is unsafe when it ends within `safety` of a neighbour's sensed position, or within
   `safety + U_max` of a neighbour with a lower id: that one has the right of way and may itself
   move up to U_max. If all three steps are unsafe the robot waits. So a pair never ends a slot
-  closer than `safety` (up to sensing error) whoever moves.
+  closer than `safety` (up to sensing error) whoever moves. A neighbour that arrived last slot
+  is expected to stay, so only `safety` is kept from it: without that, a robot stopped at its
+  goal with the right of way could block another for good. If it does step again (a later
+  estimate put it outside its innermost ring) the pair can end min(ring width, U_max) closer.
 - With `latch`, a robot whose goal is fixed and that has arrived is held: it stays put.
 """
 
@@ -70,17 +73,22 @@ def follower_moves(
     present: np.ndarray,
     params: RuleParams,
     held: np.ndarray | None = None,
+    neighbour_arrived: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every robot's move for one slot, and whether it has arrived (innermost ring).
 
     ids (m,); to_goal (m, 2): sensed vector to the goal; to_neighbours (m, k, 2): sensed vectors
     to neighbours with ids neighbour_ids (m, k); present (m, k) marks real neighbours (padding
-    is False); held (m,): robots that stay put and count as arrived (see `holds`).
+    is False); held (m,): robots that stay put and count as arrived (see `holds`);
+    neighbour_arrived (m, k): neighbours that arrived in the last slot.
     """
     steps, arrived = candidate_steps(to_goal, params)
     if held is not None:
         arrived = arrived | held
-    margin = params.safety + np.where(neighbour_ids < np.asarray(ids)[:, None], params.u_max, 0.0)
+    may_move = neighbour_ids < np.asarray(ids)[:, None]
+    if neighbour_arrived is not None:
+        may_move = may_move & ~neighbour_arrived
+    margin = params.safety + np.where(may_move, params.u_max, 0.0)
     gap = np.linalg.norm(steps[:, :, None, :] - to_neighbours[:, None, :, :], axis=-1)
     unsafe = ((gap < margin[:, None, :]) & present[:, None, :]).any(axis=2)
     choice = np.argmin(unsafe, axis=1)
@@ -100,19 +108,22 @@ def slot_moves(
     seed: int,
     params: RuleParams,
     held: np.ndarray | None = None,
+    neighbour_arrived: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One time slot for m vehicles: sense goal and neighbours with noise, then the rule.
 
     positions (m, 2): the vehicles' own positions; goals (m, 2): their true current goals;
     neighbour_positions (m, k, 2) with neighbour_ids and present as in `follower_moves`, as the
-    vehicles know them; held as in `follower_moves`. The batch simulator passes the whole
-    swarm, a vehicle process itself.
+    vehicles know them; held and neighbour_arrived as in `follower_moves`. The batch simulator
+    passes the whole swarm, a vehicle process itself.
     """
     to_goal = goals - positions
     to_neighbours = neighbour_positions - positions[:, None, :]
     sensed_goal = sense_goals(ids, to_goal, slot, seed, params)
     sensed = sense_neighbours(ids, neighbour_ids, to_neighbours, slot, seed, params)
-    return follower_moves(ids, sensed_goal, sensed, neighbour_ids, present, params, held)
+    return follower_moves(
+        ids, sensed_goal, sensed, neighbour_ids, present, params, held, neighbour_arrived
+    )
 
 
 def holds(arrived: np.ndarray, fixed_goal: np.ndarray, params: RuleParams) -> np.ndarray:

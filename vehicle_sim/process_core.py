@@ -112,6 +112,7 @@ class Seen:
     position: np.ndarray
     time_s: float
     round: int
+    settled: bool
 
 
 class Vehicle:
@@ -271,7 +272,8 @@ class Vehicle:
         elif not (math.isfinite(msg.next_x) and math.isfinite(msg.next_y)):
             self.refused["state not finite"] += 1
         else:
-            self._seen[source] = Seen(np.array([msg.next_x, msg.next_y]), now, self._round)
+            settled = bool(msg.flags & FLAG["settled"])
+            self._seen[source] = Seen(np.array([msg.next_x, msg.next_y]), now, self._round, settled)
         return []
 
     def _on_data_stream(self, msg: MAVLinkMessage, now: float) -> Reply:
@@ -363,7 +365,7 @@ class Vehicle:
         flags = (FLAG["has_goal"] if self.goal is not None else 0) | (FLAG["stale"] if stale else 0)
         move = np.zeros(2)
         if goal is not None and self.armed:
-            ids, positions = self._neighbours(now)
+            ids, positions, settled = self._neighbours(now)
             moves, arrived = slot_moves(
                 np.array([self.sysid]),
                 self.position[None, :],
@@ -375,6 +377,7 @@ class Vehicle:
                 self.config.seed,
                 self.config.rule,
                 np.array([self._held]),
+                settled[None, :],
             )
             fixed = np.array([self.goal.reference == 0])
             self._held = bool(holds(arrived, fixed, self.config.rule)[0])
@@ -410,11 +413,13 @@ class Vehicle:
             return seen.round == self._round
         return now - seen.time_s <= FRESH_SLOTS * self.slot_period
 
-    def _neighbours(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """Ids (k,) and positions (k, 2) of the vehicles whose fresh states reached it."""
+    def _neighbours(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Ids (k,), positions (k, 2) and arrived flags (k,) of the vehicles whose fresh states
+        reached it."""
         fresh = sorted(s for s, seen in self._seen.items() if self._fresh(seen, now))
         positions = [self._seen[s].position for s in fresh]
-        return np.array(fresh, dtype=int), np.array(positions).reshape(len(fresh), 2)
+        settled = np.array([self._seen[s].settled for s in fresh], dtype=bool)
+        return np.array(fresh, dtype=int), np.array(positions).reshape(len(fresh), 2), settled
 
     # -- messages it sends --------------------------------------------------------------------
 
