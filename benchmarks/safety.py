@@ -9,13 +9,12 @@ Run: python benchmarks/safety.py [--trials 1000] [--workers 2]
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from gcs import formations
+from gcs.experiments.running import TrialRunner
 from gcs.positions import random_start
 from gcs.tables import format_table
 from vehicle_sim.batch import SimParams, simulate_conversion
@@ -23,7 +22,8 @@ from vehicle_sim.batch import SimParams, simulate_conversion
 CASES = {"square (leader)": ("square", "leader"), "circle (center)": ("circle", "center")}
 
 
-def trial(case: str, seed: int) -> tuple:
+def trial(task: tuple[str, int]) -> tuple:
+    case, seed = task
     shape, mode = CASES[case]
     formation = formations.make(shape, 15, 28800.0)
     (run,) = simulate_conversion(random_start(15, seed), formation, mode, seed=seed)
@@ -38,15 +38,10 @@ def main() -> None:
     args = parser.parse_args()
     rows = []
     started = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with TrialRunner(args.workers) as runner:
         for case in CASES:
-            results = []
-            seeds = range(args.trials)
-            for done, result in enumerate(pool.map(trial, [case] * args.trials, seeds), 1):
-                results.append(result)
-                if done % 50 == 0 or done == args.trials:
-                    print(f"\r{case}: {done}/{args.trials}", end="", file=sys.stderr, flush=True)
-            print(file=sys.stderr)
+            tasks = [(case, seed) for seed in range(args.trials)]
+            results = runner.map(trial, tasks, case)
             collisions, separation, reached, ratio, slots = np.array(results, dtype=float).T
             rows.append(
                 [

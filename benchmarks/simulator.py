@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import argparse
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from gcs import formations
+from gcs.experiments.running import TrialRunner
 from gcs.orders import orders_for
 from gcs.plan import form_phase
 from gcs.positions import random_start
 from gcs.tables import format_table
 from vehicle_sim.batch import SimParams, SlotState, simulate_conversion, step
+from vehicle_sim.report import PhaseTally
 
 SIZES = (15, 100, 1000)
 SLOTS = 100
@@ -30,7 +31,7 @@ def slots_per_second(n: int) -> float:
     start = random_start(n, 0, side=300 * scale)
     formation = formations.circle(n, 28800 * n / 15)
     orders = orders_for(form_phase(start, formation, "center"), formation, start)
-    state = SlotState(start.copy(), np.zeros(n))
+    state = SlotState(start.copy(), PhaseTally.start(n))
     params = SimParams()
     began = time.perf_counter()
     for slot in range(SLOTS):
@@ -51,8 +52,8 @@ def main() -> None:
     rows = [[n, slots_per_second(n)] for n in SIZES]
     print(format_table(["vehicles", "slots/s"], rows))
     began = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
-        reached = list(pool.map(square_trial, range(200)))
+    with TrialRunner(args.workers) as runner:
+        reached = runner.map(square_trial, range(200), "200 trials")
     wall = time.perf_counter() - began
     print(f"200 trials, 15-vehicle square with a leader, {args.workers} workers: {wall:.1f} s")
     print(f"reached: {sum(reached)}/200")
