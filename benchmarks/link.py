@@ -17,7 +17,7 @@ from pathlib import Path
 from gcs.launcher import LaunchConfig, launch
 from gcs.scenario import Scenario, Step
 from gcs.station import StationConfig
-from gcs.station_observer import NullObserver
+from gcs.station.observer import NullObserver
 from gcs.tables import format_table
 
 PAPER_AREA_PER_VEHICLE = 28800.0 / 15

@@ -14,10 +14,11 @@ import time
 import numpy as np
 
 from gcs import formations
+from gcs.batch_simulator import simulate_conversion
 from gcs.experiments.running import TrialRunner
-from gcs.positions import random_start
+from gcs.report import SimParams
 from gcs.tables import format_table
-from vehicle_sim.batch import SimParams, simulate_conversion
+from vehicle_sim.paper import random_start
 
 CASES = {"square (leader)": ("square", "leader"), "circle (center)": ("circle", "center")}
 

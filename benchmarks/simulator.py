@@ -13,13 +13,13 @@ import time
 import numpy as np
 
 from gcs import formations
+from gcs.batch_simulator import SlotState, simulate_conversion, step
 from gcs.experiments.running import TrialRunner
 from gcs.orders import orders_for
 from gcs.plan import form_phase
-from gcs.positions import random_start
+from gcs.report import PhaseTally, SimParams
 from gcs.tables import format_table
-from vehicle_sim.batch import SimParams, SlotState, simulate_conversion, step
-from vehicle_sim.report import PhaseTally
+from vehicle_sim.paper import random_start
 
 SIZES = (15, 100, 1000)
 SLOTS = 100

@@ -11,8 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from gcs.errors import FormationError
 from gcs.formations import Formation
+from gcs.modes import Mode
+from protocol.errors import FormationError
 
 
 @dataclass(frozen=True)
@@ -181,24 +182,26 @@ def _repair(slot_of, robot_of, previous, leader: int, lead: int) -> np.ndarray:
     return slots
 
 
-def assign_fixed(positions, formation: Formation, mode: str = "center") -> Arrangement:
+def assign_fixed(positions, formation: Formation, mode: Mode = Mode.CENTER) -> Arrangement:
     """Baseline (section VIII.B): robot i takes slot i."""
     positions = check_positions(positions, formation)
     return _baseline(positions, formation, np.arange(formation.size), mode)
 
 
-def assign_random(positions, formation: Formation, seed: int, mode: str = "center") -> Arrangement:
+def assign_random(
+    positions, formation: Formation, seed: int, mode: Mode = Mode.CENTER
+) -> Arrangement:
     """Baseline (section VIII.B): a seeded random permutation."""
     positions = check_positions(positions, formation)
     slots = np.random.default_rng(seed).permutation(formation.size)
     return _baseline(positions, formation, slots, mode)
 
 
-def _baseline(positions, formation: Formation, slots: np.ndarray, mode: str) -> Arrangement:
+def _baseline(positions, formation: Formation, slots: np.ndarray, mode: Mode) -> Arrangement:
     """Center mode at the centroid, or leader mode led by the robot in the leading slot."""
-    if mode == "center":
+    if mode == Mode.CENTER:
         return _fixed_center(positions, formation, slots, positions.mean(axis=0))
-    if mode == "leader":
+    if mode == Mode.LEADER:
         robot = int(np.flatnonzero(slots == formation.leading_slot)[0])
         return _leader_arrangement(positions, formation, slots, robot)
     raise FormationError(f"mode must be 'leader' or 'center', got {mode!r}")

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
 FloatOrArray = float | NDArray[np.float64]
 

@@ -1,4 +1,7 @@
-"""The `formation` command line: a thin shell over the planning core and the processes."""
+"""The `formation` command line: a thin shell over the planning core and the processes.
+
+Only the subcommand being run is imported, so `formation vehicle` loads the vehicle's modules
+and nothing of the ground station's."""
 
 from __future__ import annotations
 
@@ -7,10 +10,18 @@ import importlib
 import re
 import sys
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
-COMMANDS = ("plan", "simulate", "experiment", "replay", "vehicle", "gcs", "launch")
-"""Modules of gcs.commands, each with `add_parser(subparsers)` and `run(args)`."""
+COMMANDS = {
+    "plan": "gcs.commands.plan",
+    "simulate": "gcs.commands.simulate",
+    "experiment": "gcs.commands.experiment",
+    "replay": "gcs.commands.replay",
+    "vehicle": "vehicle_sim.command",
+    "gcs": "gcs.commands.gcs",
+    "launch": "gcs.commands.launch",
+}
+"""Each subcommand's module, with `add_parser(subparsers)` and `run(args)`."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -33,7 +44,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS if only is None else (only,):
-        command = importlib.import_module(f"gcs.commands.{name}")
+        command = importlib.import_module(COMMANDS[name])
         command.add_parser(subparsers).set_defaults(run=command.run)
     return parser
 

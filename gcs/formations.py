@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.errors import FormationError
 from gcs.pointfile import read_points
+from protocol.errors import FormationError
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The launcher: a ground station in this process and N vehicle processes, all on 127.0.0.1.
 
 The station listens on an ephemeral port; vehicle i + 1 starts at point i of the seeded random
-start (`gcs.positions.random_start`). Every child is stopped when the run ends, fails, or is
+start (`vehicle_sim.paper.random_start`). Every child is stopped when the run ends, fails, or is
 interrupted, and, on Linux, also if this process is killed (the kernel sends them SIGTERM).
 """
 
@@ -15,14 +15,13 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from gcs.positions import random_start
 from gcs.scenario import Scenario
 from gcs.station import PhaseResult, Station, StationConfig, StationError
-from gcs.station_observer import Observer
-from gcs.station_options import rule_arguments
+from gcs.station.observer import Observer
 from protocol.link import Link
-from protocol.mavlink import GCS_COMPID, GCS_SYSID
-from vehicle_sim.process_core import DEFAULT_TELEMETRY_RATE
+from protocol.mavlink import DEFAULT_TELEMETRY_RATE, GCS_COMPID, GCS_SYSID
+from vehicle_sim.options import rule_arguments
+from vehicle_sim.paper import random_start
 
 STOP_TIMEOUT_S = 5.0
 GATHER_TIMEOUT_S = 120.0

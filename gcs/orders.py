@@ -1,4 +1,4 @@
-"""Orders: what the GCS tells each vehicle for a phase (SPEC section 2).
+"""Orders: what the GCS tells each vehicle for a phase.
 
 A vehicle either goes to an absolute goal (center mode, approach, the leader itself) or follows a
 reference vehicle at an offset (leader mode): its goal is x_ref + f_{d_i} - f_{d_ref}, the sign
@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.formations import Formation, reference_tree
+from gcs.modes import PhaseKind
 from gcs.plan import Phase
 
 
@@ -37,7 +38,7 @@ def orders_for(phase: Phase, formation: Formation, positions: np.ndarray) -> Ord
     """The orders that carry out a phase, given the positions at its start."""
     n = len(positions)
     arrangement = phase.arrangement
-    if phase.kind != "leader":
+    if phase.kind != PhaseKind.LEADER:
         return Orders(np.full(n, -1), on_the_wire(phase.goals))
     slot_of = arrangement.slots
     robot_of = np.argsort(slot_of)

@@ -12,18 +12,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.assignment import Arrangement, assign_center, assign_leader, check_positions
-from gcs.errors import FormationError
 from gcs.formations import Formation
-
-MODES = ("leader", "center", "leader-center")
+from gcs.modes import MODES, Mode, PhaseKind
+from protocol.errors import FormationError
 
 
 @dataclass(frozen=True)
 class Phase:
-    """One phase: `kind` is "approach" (move together), "leader" or "center"."""
-
     name: str
-    kind: str
+    kind: PhaseKind
     goals: np.ndarray
     estimated_cost: float
     arrangement: Arrangement | None = None
@@ -33,7 +30,7 @@ class Phase:
 @dataclass(frozen=True)
 class Plan:
     formation: Formation
-    mode: str
+    mode: Mode
     phases: tuple[Phase, ...]
 
     @property
@@ -60,12 +57,12 @@ def approach(positions: np.ndarray, center: np.ndarray, d0: float) -> Phase | No
     translation = offset * (1.0 - d0 / distance)
     goals = positions + translation
     cost = float(len(positions) * translation @ translation)
-    return Phase("approach", "approach", goals, cost, translation=translation)
+    return Phase("approach", PhaseKind.APPROACH, goals, cost, translation=translation)
 
 
-def form_phase(positions: np.ndarray, formation: Formation, kind: str, **target) -> Phase:
+def form_phase(positions: np.ndarray, formation: Formation, kind: PhaseKind, **target) -> Phase:
     """A forming phase in leader or center mode; target is leader=... or center=...."""
-    if kind == "leader":
+    if kind == PhaseKind.LEADER:
         arrangement = assign_leader(positions, formation, target.get("leader"))
     else:
         arrangement = assign_center(positions, formation, target.get("center"))
@@ -76,7 +73,7 @@ def form_phase(positions: np.ndarray, formation: Formation, kind: str, **target)
 def plan_conversion(
     positions,
     formation: Formation,
-    mode: str = "center",
+    mode: Mode = Mode.CENTER,
     center=None,
     leader: int | None = None,
     d0: float | None = None,
@@ -91,22 +88,23 @@ def plan_conversion(
     positions = check_positions(positions, formation)
     if mode not in MODES:
         raise FormationError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if mode != "center" and center is not None:
+    mode = Mode(mode)
+    if mode != Mode.CENTER and center is not None:
         raise FormationError("a center is given only in center mode")
-    if mode == "center" and leader is not None:
+    if mode == Mode.CENTER and leader is not None:
         raise FormationError("a leader is given only in leader mode")
-    if mode == "leader":
-        return Plan(formation, mode, (form_phase(positions, formation, "leader", leader=leader),))
-    if mode == "leader-center":
-        first = form_phase(positions, formation, "leader", leader=leader)
-        second = form_phase(first.goals, formation, "center")
-        return Plan(formation, mode, (first, second))
-    return _center_plan(positions, formation, center, d0)
+    if mode == Mode.CENTER:
+        return _center_plan(positions, formation, center, d0)
+    first = form_phase(positions, formation, PhaseKind.LEADER, leader=leader)
+    if mode == Mode.LEADER:
+        return Plan(formation, mode, (first,))
+    second = form_phase(first.goals, formation, PhaseKind.CENTER)
+    return Plan(formation, mode, (first, second))
 
 
 def _center_plan(positions: np.ndarray, formation: Formation, center, d0) -> Plan:
     if center is None:
-        return Plan(formation, "center", (form_phase(positions, formation, "center"),))
+        return Plan(formation, Mode.CENTER, (form_phase(positions, formation, PhaseKind.CENTER),))
     center = np.asarray(center, dtype=float)
     if center.shape != (2,) or not np.isfinite(center).all():
         raise FormationError("center must be two finite coordinates x,y")
@@ -118,5 +116,5 @@ def _center_plan(positions: np.ndarray, formation: Formation, center, d0) -> Pla
     if moved is not None:
         phases.append(moved)
         positions = moved.goals
-    phases.append(form_phase(positions, formation, "center", center=center))
-    return Plan(formation, "center", tuple(phases))
+    phases.append(form_phase(positions, formation, PhaseKind.CENTER, center=center))
+    return Plan(formation, Mode.CENTER, tuple(phases))

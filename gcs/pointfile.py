@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
 
 def read_points(path: str | Path) -> tuple[list, int | None]:

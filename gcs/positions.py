@@ -1,32 +1,11 @@
-"""Start positions: the paper's random start (section VIII.A) or a file."""
+"""Start positions read from a file (the random start is `vehicle_sim.paper.random_start`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from gcs.errors import FormationError
 from gcs.pointfile import read_points
-
-START_SIDE = 300.0
-START_SEPARATION = 10.0
-
-
-def random_start(
-    n: int, seed: int, side: float = START_SIDE, separation: float = START_SEPARATION
-) -> np.ndarray:
-    """n positions uniform in a side x side area (corner at the origin), no two closer than
-    `separation`: real vehicles do not start on top of each other."""
-    rng = np.random.default_rng(seed)
-    points = np.empty((0, 2))
-    for _ in range(1000 * max(n, 1)):
-        if len(points) == n:
-            return points
-        candidate = rng.uniform(0.0, side, size=2)
-        if len(points) == 0 or np.min(np.hypot(*(points - candidate).T)) >= separation:
-            points = np.vstack([points, candidate])
-    raise FormationError(
-        f"cannot place {n} vehicles {separation} m apart in a {side} x {side} area"
-    )
+from protocol.errors import FormationError
 
 
 def load_positions(path: str) -> np.ndarray:

@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from gcs import formations
-from gcs.errors import FormationError
-from gcs.plan import MODES, Phase, form_phase, plan_conversion
+from gcs.modes import MODES, Mode, PhaseKind
+from gcs.plan import Phase, form_phase, plan_conversion
+from protocol.errors import FormationError
+from vehicle_sim import paper
 
 
 @dataclass(frozen=True)
@@ -19,7 +21,7 @@ class Step:
     """One conversion: to `formation` (a shape name or slots file) in `mode`."""
 
     formation: str
-    mode: str = "center"
+    mode: Mode = Mode.CENTER
     center: tuple[float, float] | None = None
     leader: int | None = None
     d0: float | None = None
@@ -39,13 +41,13 @@ class Scenario:
 def phases_of(
     step: Step, formation: formations.Formation, reported: Callable[[], np.ndarray]
 ) -> Iterator[Phase]:
-    """The phases of one conversion, as `vehicle_sim.batch.simulate_conversion` flies them: the
+    """The phases of one conversion, as `gcs.batch_simulator.simulate_conversion` flies them: the
     plan from the reported positions, an approach phase as planned, every forming phase planned
     again from the positions reported when it starts."""
     center = None if step.center is None else np.array(step.center)
     plan = plan_conversion(reported(), formation, step.mode, center, step.leader, step.d0)
     for planned in plan.phases:
-        if planned.kind == "approach":
+        if planned.kind == PhaseKind.APPROACH:
             yield planned
         else:
             yield form_phase(reported(), formation, planned.kind, center=center, leader=step.leader)
@@ -53,13 +55,13 @@ def phases_of(
 
 PAPER = Scenario(
     "paper",
-    15,
-    28800.0,
+    paper.VEHICLES,
+    paper.AREA,
     (
-        Step("square", "leader"),
-        Step("circle", "center"),
-        Step("triangle", "center"),
-        Step("circle", "center", center=(-100.0, 0.0)),
+        Step("square", Mode.LEADER),
+        Step("circle", Mode.CENTER),
+        Step("triangle", Mode.CENTER),
+        Step("circle", Mode.CENTER, center=paper.FAR_CENTER),
     ),
 )
 
@@ -70,7 +72,7 @@ def _step(entry: dict, where: str) -> Step:
     unknown = set(entry) - {"formation", "mode", "center", "leader", "d0"}
     if unknown:
         raise FormationError(f"{where}: unknown step keys {sorted(unknown)}")
-    mode = entry.get("mode", "center")
+    mode = entry.get("mode", Mode.CENTER)
     if mode not in MODES:
         raise FormationError(f"{where}: mode must be one of {', '.join(MODES)}, got {mode!r}")
     center = entry.get("center")
@@ -79,7 +81,7 @@ def _step(entry: dict, where: str) -> Step:
         if center.shape != (2,) or not np.isfinite(center).all():
             raise FormationError(f"{where}: center must be [x, y]")
         center = (float(center[0]), float(center[1]))
-    return Step(entry["formation"], mode, center, entry.get("leader"), entry.get("d0"))
+    return Step(entry["formation"], Mode(mode), center, entry.get("leader"), entry.get("d0"))
 
 
 def load_scenario(path: str | Path) -> Scenario:

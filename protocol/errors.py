@@ -1,4 +1,8 @@
-"""Exceptions raised by the protocol package."""
+"""The project's exceptions: bad input from a user, and what a link cannot do."""
+
+
+class FormationError(ValueError):
+    """Bad input: the message names the problem; the CLI prints it and exits 2."""
 
 
 class LinkError(Exception):

@@ -7,6 +7,7 @@ classes, e.g. ``dialect.MAVLink_formation_tick_message(slot=7, phase=1)``.
 
 import os
 import sys
+from enum import IntFlag
 
 os.environ["MAVLINK20"] = "1"
 
@@ -32,6 +33,11 @@ HEARTBEAT_PERIOD_S = 1.0
 LOST_AFTER_S = 5.0
 """A peer silent for this long is lost (Skybrush's 5 s)."""
 
+DEFAULT_SLOT_RATE = 6.0
+"""Real-time slots per second: the paper scenario's ~290 slots take under a minute."""
+DEFAULT_TELEMETRY_RATE = 10.0
+"""LOCAL_POSITION_NED per second from a simulated vehicle."""
+
 TYPE_MASK_POSITION_ONLY = 3576
 """SET_POSITION_TARGET_LOCAL_NED.type_mask: use x, y, z only (ArduPilot's position-only mask)."""
 TYPE_MASK_POSITION_YAW = 2552
@@ -41,3 +47,13 @@ TYPE_MASK_POSITION_YAW = 2552
 def is_vehicle_sysid(sysid: int) -> bool:
     """Whether sysid is in the range reserved for vehicles."""
     return sysid in VEHICLE_SYSIDS
+
+
+class StateFlag(IntFlag):
+    """FORMATION_STATE.flags (the dialect's FORMATION_STATE_FLAGS)."""
+
+    HAS_GOAL = dialect.FORMATION_STATE_FLAGS_HAS_GOAL
+    SETTLED = dialect.FORMATION_STATE_FLAGS_SETTLED
+    WAITING = dialect.FORMATION_STATE_FLAGS_WAITING
+    REFERENCE_STALE = dialect.FORMATION_STATE_FLAGS_REFERENCE_STALE
+    PENDING = dialect.FORMATION_STATE_FLAGS_PENDING

@@ -28,7 +28,7 @@ PHASES = ("approach", "form")
 
 
 def report(name: str, phase: int, slots: int) -> dict:
-    """Figures under the names of vehicle_sim.report.PhaseReport."""
+    """Figures under the names of gcs.report.PhaseReport."""
     return {
         "name": name,
         "phase": phase,

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from gcs import formations
 from gcs.assignment import assign_center, assign_fixed, assign_leader, assign_random
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
 AREA = 28800.0
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from gcs import formations
-from gcs.errors import FormationError
-from gcs.positions import random_start
+from gcs.batch_simulator import simulate_conversion, simulate_scenario
+from gcs.report import SimParams
 from gcs.scenario import PAPER
-from vehicle_sim.batch import SimParams, simulate_conversion, simulate_scenario
+from protocol.errors import FormationError
+from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 
 AREA = 28800.0

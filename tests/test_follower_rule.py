@@ -3,14 +3,23 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 from vehicle_sim import noise
-from vehicle_sim.follower_rule import candidate_steps, follower_moves, holds
+from vehicle_sim.follower_rule import Neighbours, candidate_steps, follower_moves, holds
 from vehicle_sim.params import RuleParams
 from vehicle_sim.sensing import sense, sense_goals
 
 RULE = RuleParams()
-NO_NEIGHBOURS = (np.zeros((1, 0, 2)), np.zeros((1, 0), dtype=int), np.zeros((1, 0), dtype=bool))
+
+
+def around(vectors, ids, present=None, arrived=None) -> tuple[np.ndarray, Neighbours]:
+    """Sensed vectors to neighbours (m, k, 2) and their Neighbours (positions unused)."""
+    vectors = np.asarray(vectors, dtype=float)
+    present = np.ones(vectors.shape[:2], bool) if present is None else present
+    return vectors, Neighbours(np.asarray(ids), vectors, present, arrived)
+
+
+NO_NEIGHBOURS = around(np.zeros((1, 0, 2)), np.zeros((1, 0), dtype=int))
 
 
 def moves_alone(to_goal, params=RULE):
@@ -72,12 +81,7 @@ def blocked(to_goal, obstacles, own_id=5, other_ids=None):
     k = obstacles.shape[1]
     ids = np.array([other_ids if other_ids is not None else [9] * k])
     move, _ = follower_moves(
-        np.array([own_id]),
-        np.array([to_goal], dtype=float),
-        obstacles,
-        ids,
-        np.ones((1, k), bool),
-        RULE,
+        np.array([own_id]), np.array([to_goal], dtype=float), *around(obstacles, ids), RULE
     )
     return move[0]
 
@@ -105,14 +109,8 @@ def test_the_higher_id_yields_to_the_lower_id():
 def test_padding_neighbours_are_ignored():
     to_goal = np.array([0.0, -50.0])
     steps, _ = candidate_steps(np.array([to_goal]), RULE)
-    move, _ = follower_moves(
-        np.array([5]),
-        np.array([to_goal]),
-        np.array([[steps[0, 0]]]),
-        np.array([[1]]),
-        np.array([[False]]),
-        RULE,
-    )
+    padding = around(np.array([[steps[0, 0]]]), [[1]], present=np.array([[False]]))
+    move, _ = follower_moves(np.array([5]), np.array([to_goal]), *padding, RULE)
     assert move[0] == pytest.approx(steps[0, 0])
 
 
@@ -163,14 +161,9 @@ def test_nonsense_parameters_are_refused(change, message):
 
 def test_held_robots_stay_put_and_count_as_arrived():
     far = np.array([[0.0, -50.0], [0.0, -50.0]])
+    nobody = around(np.zeros((2, 0, 2)), np.zeros((2, 0), dtype=int))
     moves, arrived = follower_moves(
-        np.array([1, 2]),
-        far,
-        np.zeros((2, 0, 2)),
-        np.zeros((2, 0), dtype=int),
-        np.zeros((2, 0), dtype=bool),
-        RULE,
-        held=np.array([True, False]),
+        np.array([1, 2]), far, *nobody, RULE, held=np.array([True, False])
     )
     assert (moves[0] == 0).all() and arrived[0]
     assert np.linalg.norm(moves[1]) > 0 and not arrived[1]
@@ -188,8 +181,8 @@ def test_an_arrived_neighbour_with_the_right_of_way_is_kept_only_the_safety_dist
     steps, _ = candidate_steps(np.array([to_goal]), RULE)
     inward = steps[0, 0]
     obstacle = np.array([[inward + np.array([RULE.safety + 1.0, 0.0])]])
-    args = (np.array([5]), np.array([to_goal]), obstacle, np.array([[3]]), np.ones((1, 1), bool))
-    moving, _ = follower_moves(*args, RULE, neighbour_arrived=np.array([[False]]))
-    stopped, _ = follower_moves(*args, RULE, neighbour_arrived=np.array([[True]]))
+    own = (np.array([5]), np.array([to_goal]))
+    moving, _ = follower_moves(*own, *around(obstacle, [[3]], arrived=np.array([[False]])), RULE)
+    stopped, _ = follower_moves(*own, *around(obstacle, [[3]], arrived=np.array([[True]])), RULE)
     assert moving[0] != pytest.approx(inward)
     assert stopped[0] == pytest.approx(inward)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gcs import formations
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
 AREA = 28800.0
 MINIMUM = {"square": 4, "triangle": 3, "circle": 2, "line": 2, "grid": 2}

@@ -25,9 +25,9 @@ from test_process_harness import (
 )
 from test_process_lockstep import assert_same_run
 
-from gcs.positions import random_start
+from gcs.batch_simulator import simulate_scenario
 from gcs.scenario import PAPER
-from vehicle_sim.batch import simulate_scenario
+from vehicle_sim.paper import random_start
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 

@@ -3,8 +3,8 @@ import pytest
 
 from gcs import formations
 from gcs.assignment import assign_center, assign_leader
-from gcs.errors import FormationError
 from gcs.plan import approach_threshold, plan_conversion
+from protocol.errors import FormationError
 
 AREA = 28800.0
 

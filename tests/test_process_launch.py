@@ -15,9 +15,9 @@ from test_process_harness import (
     spawn_fixture,  # noqa: F401 (a fixture)
 )
 
+from gcs.commands.results import COLUMNS
 from gcs.recording.reader import read_recording
-from gcs.station_output import COLUMNS
-from vehicle_sim.report import REPORT_NAMES
+from gcs.report import REPORT_NAMES
 
 PHASE_KEYS = {"name", "wall_s", *REPORT_NAMES}
 

@@ -14,9 +14,10 @@ from test_process_harness import (
     vehicle_args,
 )
 
-from gcs.positions import random_start
+from gcs.batch_simulator import simulate_scenario
+from gcs.report import SimParams
 from gcs.scenario import PAPER
-from vehicle_sim.batch import SimParams, simulate_scenario
+from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 
 

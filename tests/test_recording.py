@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from gcs.errors import FormationError
 from gcs.recording import foxglove, schemas
 from gcs.recording.decoded import Decoder
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder, log_path
 from gcs.recording.wire import RAW_TOPIC, parse_entries
+from protocol.errors import FormationError
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat

@@ -22,6 +22,8 @@ process for itself (m = 1). What the paper leaves open, decided here (docs/follo
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from vehicle_sim.params import RuleParams
@@ -65,32 +67,41 @@ def candidate_steps(to_goal: np.ndarray, params: RuleParams) -> tuple[np.ndarray
     return _cap(steps, params.u_max), ring == 0
 
 
+@dataclass(frozen=True)
+class Neighbours:
+    """What m vehicles know of their neighbours, k slots each: ids (m, k); positions (m, k, 2);
+    present (m, k), False for padding; arrived (m, k), the ones that arrived last slot (None:
+    none did)."""
+
+    ids: np.ndarray
+    positions: np.ndarray
+    present: np.ndarray
+    arrived: np.ndarray | None = None
+
+
 def follower_moves(
     ids: np.ndarray,
     to_goal: np.ndarray,
     to_neighbours: np.ndarray,
-    neighbour_ids: np.ndarray,
-    present: np.ndarray,
+    neighbours: Neighbours,
     params: RuleParams,
     held: np.ndarray | None = None,
-    neighbour_arrived: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every robot's move for one slot, and whether it has arrived (innermost ring).
 
     ids (m,); to_goal (m, 2): sensed vector to the goal; to_neighbours (m, k, 2): sensed vectors
-    to neighbours with ids neighbour_ids (m, k); present (m, k) marks real neighbours (padding
-    is False); held (m,): robots that stay put and count as arrived (see `holds`);
-    neighbour_arrived (m, k): neighbours that arrived in the last slot.
+    to the neighbours (their positions are not used); held (m,): robots that stay put and count
+    as arrived (see `holds`).
     """
     steps, arrived = candidate_steps(to_goal, params)
     if held is not None:
         arrived = arrived | held
-    may_move = neighbour_ids < np.asarray(ids)[:, None]
-    if neighbour_arrived is not None:
-        may_move = may_move & ~neighbour_arrived
+    may_move = neighbours.ids < np.asarray(ids)[:, None]
+    if neighbours.arrived is not None:
+        may_move = may_move & ~neighbours.arrived
     margin = params.safety + np.where(may_move, params.u_max, 0.0)
     gap = np.linalg.norm(steps[:, :, None, :] - to_neighbours[:, None, :, :], axis=-1)
-    unsafe = ((gap < margin[:, None, :]) & present[:, None, :]).any(axis=2)
+    unsafe = ((gap < margin[:, None, :]) & neighbours.present[:, None, :]).any(axis=2)
     choice = np.argmin(unsafe, axis=1)
     safe = ~unsafe[np.arange(len(steps)), choice]
     moves = steps[np.arange(len(steps)), choice] * (safe & ~arrived)[:, None]
@@ -101,29 +112,24 @@ def slot_moves(
     ids: np.ndarray,
     positions: np.ndarray,
     goals: np.ndarray,
-    neighbour_ids: np.ndarray,
-    neighbour_positions: np.ndarray,
-    present: np.ndarray,
+    neighbours: Neighbours,
+    *,
     slot: int,
     seed: int,
     params: RuleParams,
     held: np.ndarray | None = None,
-    neighbour_arrived: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One time slot for m vehicles: sense goal and neighbours with noise, then the rule.
 
     positions (m, 2): the vehicles' own positions; goals (m, 2): their true current goals;
-    neighbour_positions (m, k, 2) with neighbour_ids and present as in `follower_moves`, as the
-    vehicles know them; held and neighbour_arrived as in `follower_moves`. The batch simulator
+    neighbours as the vehicles know them; held as in `follower_moves`. The batch simulator
     passes the whole swarm, a vehicle process itself.
     """
     to_goal = goals - positions
-    to_neighbours = neighbour_positions - positions[:, None, :]
+    to_neighbours = neighbours.positions - positions[:, None, :]
     sensed_goal = sense_goals(ids, to_goal, slot, seed, params)
-    sensed = sense_neighbours(ids, neighbour_ids, to_neighbours, slot, seed, params)
-    return follower_moves(
-        ids, sensed_goal, sensed, neighbour_ids, present, params, held, neighbour_arrived
-    )
+    sensed = sense_neighbours(ids, neighbours.ids, to_neighbours, slot, seed, params)
+    return follower_moves(ids, sensed_goal, sensed, neighbours, params, held)
 
 
 def holds(arrived: np.ndarray, fixed_goal: np.ndarray, params: RuleParams) -> np.ndarray:

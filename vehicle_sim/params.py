@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
 
 @dataclass(frozen=True)

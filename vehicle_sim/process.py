@@ -1,4 +1,4 @@
-"""The vehicle process: a `process_core.Vehicle` on a UDP link, with its clocks.
+"""The vehicle process: a `vehicle_sim.vehicle.Vehicle` on a UDP link, with its clocks.
 
 HEARTBEAT every second, LOCAL_POSITION_NED at the telemetry rate, and in real time one decision
 of the follower rule every 1/slot_rate seconds (in lockstep only on FORMATION_TICK). Answers go
@@ -12,13 +12,16 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Callable
 from typing import TextIO
 
 from protocol.link import Link
 from protocol.mavlink import HEARTBEAT_PERIOD_S, VEHICLE_COMPID
-from vehicle_sim.process_core import Vehicle, VehicleConfig
+from protocol.timers import Timer
+from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 MAX_WAIT_S = 0.5
+"""The loop looks at `running` at least this often."""
 
 
 class Stopped(Exception):
@@ -29,19 +32,43 @@ def _stop(signum: int, frame: object) -> None:
     raise Stopped
 
 
-class Timer:
-    """A periodic deadline that keeps its rate: when late it skips, it does not burst."""
+def open_link(config: VehicleConfig, connect: str, signing_key: bytes | None = None) -> Link:
+    """The vehicle's link to its GCS; LinkError if it cannot be opened."""
+    return Link(
+        connect,
+        source_system=config.sysid,
+        source_component=VEHICLE_COMPID,
+        signing_key=signing_key,
+    )
 
-    def __init__(self, first: float) -> None:
-        self.next = first
 
-    def due(self, now: float, period: float | None) -> bool:
-        if period is None or now < self.next:
-            return False
-        self.next += period
-        if self.next < now:
-            self.next = now + period
-        return True
+def serve(
+    vehicle: Vehicle,
+    link: Link,
+    running: Callable[[], bool] = lambda: True,
+    clock: Callable[[], float] = time.monotonic,
+) -> None:
+    """Fly the vehicle on the link while running() holds: announce it, keep its clocks, and
+    answer every frame. A thread can serve a vehicle as well as a process."""
+    config = vehicle.config
+    now = clock()
+    beat, telemetry = Timer(now + HEARTBEAT_PERIOD_S), Timer(now)
+    slot = Timer(now + vehicle.slot_period)
+    link.broadcast(vehicle.heartbeat())
+    link.broadcast(vehicle.last_state)
+    while running():
+        now = clock()
+        if beat.due(now, HEARTBEAT_PERIOD_S):
+            link.broadcast(vehicle.heartbeat())
+        if telemetry.due(now, vehicle.telemetry_period):
+            link.broadcast(vehicle.telemetry(now))
+        if not config.lockstep and slot.due(now, vehicle.slot_period):
+            link.broadcast(vehicle.decide(now))
+        deadlines = [beat.next, telemetry.next] + ([] if config.lockstep else [slot.next])
+        wait = min(max(min(deadlines) - clock(), 0.0), MAX_WAIT_S)
+        for received in link.poll(wait):
+            for reply in vehicle.receive(received.msg, clock()):
+                link.send(reply, addr=received.peer)
 
 
 def run_vehicle(
@@ -51,34 +78,11 @@ def run_vehicle(
     out: TextIO = sys.stdout,
 ) -> int:
     """Run one vehicle until SIGTERM or SIGINT; LinkError if its link cannot be opened."""
-    link = Link(
-        connect,
-        source_system=config.sysid,
-        source_component=VEHICLE_COMPID,
-        signing_key=signing_key,
-    )
-    clock = time.monotonic
-    vehicle = Vehicle(config, clock())
+    link = open_link(config, connect, signing_key)
+    vehicle = Vehicle(config, time.monotonic())
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)}
-    now = clock()
-    beat, telemetry = Timer(now + HEARTBEAT_PERIOD_S), Timer(now)
-    slot = Timer(now + vehicle.slot_period)
     try:
-        link.broadcast(vehicle.heartbeat())
-        link.broadcast(vehicle.last_state)
-        while True:
-            now = clock()
-            if beat.due(now, HEARTBEAT_PERIOD_S):
-                link.broadcast(vehicle.heartbeat())
-            if telemetry.due(now, vehicle.telemetry_period):
-                link.broadcast(vehicle.telemetry(now))
-            if not config.lockstep and slot.due(now, vehicle.slot_period):
-                link.broadcast(vehicle.decide(now))
-            deadlines = [beat.next, telemetry.next] + ([] if config.lockstep else [slot.next])
-            wait = min(max(min(deadlines) - clock(), 0.0), MAX_WAIT_S)
-            for received in link.poll(wait):
-                for reply in vehicle.receive(received.msg, clock()):
-                    link.send(reply, addr=received.peer)
+        serve(vehicle, link)
     except (Stopped, KeyboardInterrupt):
         pass
     finally:

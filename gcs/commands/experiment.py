@@ -12,10 +12,10 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.errors import FormationError
 from gcs.experiments import EXPERIMENTS
 from gcs.experiments.output import prepare, write_outputs
 from gcs.experiments.running import Config, TrialRunner
+from protocol.errors import FormationError
 
 DEFAULT_ROOT = Path("out/experiments")
 

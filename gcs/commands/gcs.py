@@ -7,18 +7,19 @@ import dataclasses
 import json
 import sys
 
-from gcs.commands.options import add_sim_options, point, sim_params
-from gcs.errors import FormationError
-from gcs.plan import MODES
+from gcs.commands.event_lines import EventLines, ProgressLines
+from gcs.commands.options import add_sim_options, sim_params
+from gcs.commands.results import results_json, results_table
+from gcs.modes import MODES, Mode
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
-from gcs.scenario import PAPER, Scenario, Step, scenario_named
+from gcs.scenario import Scenario, Step, scenario_named
 from gcs.station import Station, StationConfig, StationError
-from gcs.station_observer import EventLines, Observers, ProgressLines
-from gcs.station_options import add_process_options
-from gcs.station_output import results_json, results_table
-from protocol.errors import LinkError
+from gcs.station.observer import Observers
+from protocol.errors import FormationError, LinkError
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, LOST_AFTER_S
+from vehicle_sim import paper
+from vehicle_sim.options import add_process_options, point
 
 
 def add_station_options(parser: argparse.ArgumentParser) -> None:
@@ -106,11 +107,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="SHAPE|FILE",
         help="fly one conversion to this formation instead of a scenario",
     )
-    parser.add_argument("--mode", choices=MODES, default="center", help="with --formation")
+    parser.add_argument("--mode", choices=MODES, default=Mode.CENTER, help="with --formation")
     parser.add_argument("--center", type=point, metavar="X,Y", help="with --formation")
     parser.add_argument("--leader", type=int, metavar="I", help="with --formation: robot index")
     parser.add_argument("--d0", type=float, help="with --formation: approach threshold (eq 66)")
-    parser.add_argument("--area", type=float, default=PAPER.area, metavar="S")
+    parser.add_argument("--area", type=float, default=paper.AREA, metavar="S")
     parser.add_argument(
         "--wait", type=float, metavar="S", help="give up if the vehicles are not ready by then"
     )
@@ -128,7 +129,7 @@ def scenario_of(args: argparse.Namespace) -> Scenario:
         raise FormationError("give --scenario or --formation, not both")
     center = None if args.center is None else (float(args.center[0]), float(args.center[1]))
     step = Step(args.formation, args.mode, center, args.leader, args.d0)
-    return Scenario(args.formation, PAPER.vehicles, args.area, (step,))
+    return Scenario(args.formation, paper.VEHICLES, args.area, (step,))
 
 
 def run(args: argparse.Namespace) -> int:

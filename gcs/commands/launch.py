@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gcs.commands.event_lines import ProgressLines
 from gcs.commands.gcs import (
     add_station_options,
     observers,
@@ -13,13 +14,11 @@ from gcs.commands.gcs import (
     sized,
     station_config,
 )
-from gcs.errors import FormationError
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.scenario import scenario_named
 from gcs.station import StationError
-from gcs.station_observer import ProgressLines
-from gcs.station_options import add_vehicle_options
-from protocol.errors import LinkError
+from protocol.errors import FormationError, LinkError
+from vehicle_sim.options import add_vehicle_options
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -6,10 +6,10 @@ import argparse
 import math
 import sys
 
-from gcs.errors import FormationError
 from gcs.recording import export
 from gcs.recording.reader import bounds, read_recording, window
 from gcs.recording.summary import overlapping, phases, summary
+from protocol.errors import FormationError
 
 
 def _seconds(text: str) -> float:

@@ -5,15 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 
+from gcs.batch_simulator import simulate_conversion
 from gcs.commands.options import (
     add_formation_options,
     add_sim_options,
     formation_and_start,
     sim_params,
 )
+from gcs.report import REPORT_NAMES
 from gcs.tables import format_table
-from vehicle_sim.batch import simulate_conversion
-from vehicle_sim.report import REPORT_NAMES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs import bounds, formations
+from gcs.batch_simulator import simulate_conversion
 from gcs.experiments.output import Table, markdown_table, number, yes_no
 from gcs.experiments.running import Config, TrialRunner, trial_seeds
-from gcs.positions import random_start
-from vehicle_sim.batch import SimParams, simulate_conversion
+from gcs.report import SimParams
+from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 
 VEHICLES, AREA, RADIUS, L0, BEARING_SIGMA = 15, 28800.0, 200.0, 120.0, 0.05

@@ -13,16 +13,17 @@ import numpy as np
 
 from gcs import formations
 from gcs.assignment import Arrangement, assign_center, assign_fixed, assign_leader, assign_random
+from gcs.batch_simulator import run_phase
 from gcs.experiments.output import Table, cost, markdown_table, number
 from gcs.experiments.running import Config, TrialRunner, trial_seeds
+from gcs.modes import Mode
 from gcs.orders import on_the_wire
 from gcs.plan import Phase
-from gcs.positions import random_start
-from vehicle_sim.batch import SimParams, run_phase
-from vehicle_sim.report import REPORT_NAMES, PhaseReport
+from gcs.report import REPORT_NAMES, PhaseReport, SimParams
+from vehicle_sim.paper import random_start
 
 VEHICLES, AREA = 15, 28800.0
-CASES = (("square", "leader"), ("circle", "center"))
+CASES = (("square", Mode.LEADER), ("circle", Mode.CENTER))
 STRATEGIES = ("hungarian", "fixed", "random")
 FULL_TRIALS, QUICK_TRIALS = 200, 8
 FIGURES = {"square-leader": "fig10_square_leader.png", "circle-center": "fig11_circle_center.png"}
@@ -75,14 +76,14 @@ class CostComparison:
     stats: tuple[Stats, ...]
 
 
-def arrange(strategy: str, positions, formation, mode: str, seed: int) -> Arrangement:
+def arrange(strategy: str, positions, formation, mode: Mode, seed: int) -> Arrangement:
     if strategy == "fixed":
         return assign_fixed(positions, formation, mode)
     if strategy == "random":
         return assign_random(positions, formation, seed, mode)
     return (
         assign_leader(positions, formation)
-        if mode == "leader"
+        if mode == Mode.LEADER
         else assign_center(positions, formation)
     )
 

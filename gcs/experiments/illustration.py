@@ -6,12 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs.batch_simulator import PhaseRun, simulate_scenario
 from gcs.experiments.output import Table, cost, markdown_table, number, yes_no
 from gcs.experiments.running import Config, TrialRunner
-from gcs.positions import random_start
+from gcs.modes import PhaseKind
+from gcs.report import REPORT_NAMES, SimParams
 from gcs.scenario import PAPER, Step
-from vehicle_sim.batch import PhaseRun, SimParams, simulate_scenario
-from vehicle_sim.report import REPORT_NAMES
+from vehicle_sim.paper import random_start
 
 # The paper's estimated / practical cost for each conversion of PAPER, in order.
 PAPER_COSTS = ((72000.0, 150860.0), (27211.0, 27470.0), (15642.0, 15652.0), (2.71e6, 2.76e6))
@@ -86,7 +87,7 @@ def group(runs: list[PhaseRun]) -> list[tuple[PhaseRun, ...]]:
     groups, pending = [], []
     for run in runs:
         pending.append(run)
-        if run.phase.kind != "approach":
+        if run.phase.kind != PhaseKind.APPROACH:
             groups.append(tuple(pending))
             pending = []
     return groups

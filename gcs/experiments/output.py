@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,10 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
-from gcs.errors import FormationError
 from gcs.recording.decoded import Originals
 from gcs.recording.wire import RawFrame
 from protocol.address import parse_endpoint, resolve
-from protocol.errors import LinkError
+from protocol.errors import FormationError, LinkError
 
 _TLOG_TIME = struct.Struct(">Q")
 

@@ -7,10 +7,10 @@ from pathlib import Path
 from matplotlib import animation
 from matplotlib.collections import LineCollection
 
-from gcs.errors import FormationError
 from gcs.plots import plt, save
 from gcs.recording.reader import Recording, Scene
 from gcs.recording.summary import PhaseSpan
+from protocol.errors import FormationError
 
 MAX_FRAMES = 150
 FPS = 10

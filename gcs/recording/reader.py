@@ -25,7 +25,6 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Metadata
 
-from gcs.errors import FormationError
 from gcs.recording.wire import (
     EVENT,
     EVENTS_TOPIC,
@@ -37,6 +36,7 @@ from gcs.recording.wire import (
     RawFrame,
     parse_entries,
 )
+from protocol.errors import FormationError
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD = struct.Struct("<BQ")

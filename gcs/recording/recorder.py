@@ -22,7 +22,6 @@ from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 
-from gcs.errors import FormationError
 from gcs.recording.metadata import jsonable, run_metadata
 from gcs.recording.wire import (
     DROPPED,
@@ -35,6 +34,7 @@ from gcs.recording.wire import (
     encode_peer,
 )
 from protocol.address import SockAddr
+from protocol.errors import FormationError
 from protocol.mavlink import MAVLinkMessage
 
 logger = logging.getLogger(__name__)

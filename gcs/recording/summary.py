@@ -8,12 +8,12 @@ from datetime import UTC, datetime
 
 from gcs.recording.reader import Event, Recording
 from gcs.recording.wire import RawFrame
+from gcs.report import REPORT_NAMES
 from gcs.tables import format_table
 from protocol.mavlink import dialect, is_vehicle_sysid
-from vehicle_sim.report import REPORT_NAMES
 
 REPORT_FIELDS = REPORT_NAMES
-"""vehicle_sim.report.PhaseReport's figures, shown when phase_finished events carry them."""
+"""gcs.report.PhaseReport's figures, shown when phase_finished events carry them."""
 SYSTEM_KEYS = ("system", "sysid", "system_id")
 """Where vehicle_found and vehicle_lost events may put the vehicle's system id."""
 

@@ -1,4 +1,5 @@
-"""A phase's figures (`PhaseReport`) and their tally as the slots go by.
+"""How a phase is flown and judged (`SimParams`), its figures (`PhaseReport`) and their tally
+as the slots go by.
 
 The batch simulator tallies true positions, the GCS the positions the vehicles report; both use
 these definitions: practical cost = sum over vehicles of the squared length of the path flown,
@@ -12,6 +13,27 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from protocol.errors import FormationError
+from vehicle_sim.params import RuleParams
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """rule: the follower rule's parameters; collision_distance: closer than this counts as a
+    collision; max_slots: a phase not reached by then is given up; hold: slots every vehicle must
+    stay in its innermost ring for the formation to count as reached."""
+
+    rule: RuleParams = field(default_factory=RuleParams)
+    collision_distance: float = 1.0
+    max_slots: int = 3000
+    hold: int = 3
+
+    def __post_init__(self) -> None:
+        if not self.collision_distance >= 0:
+            raise FormationError(f"collision distance must be >= 0, got {self.collision_distance}")
+        if self.max_slots < 1 or self.hold < 1:
+            raise FormationError("max_slots and hold must be at least 1")
 
 
 @dataclass(frozen=True)
@@ -73,7 +95,7 @@ class PhaseTally:
     def observe(
         self, positions: np.ndarray, index: np.ndarray, present: np.ndarray, collision: float
     ) -> None:
-        """One slot's positions, with each robot's neighbours (as `vehicle_sim.neighbours`)."""
+        """One slot's positions, with each robot's neighbours (as `gcs.neighbours`)."""
         offsets = positions[index] - positions[:, None, :]
         smallest, pairs = close_pairs(offsets, index, present, collision)
         self.min_separation = min(self.min_separation, smallest)

@@ -1,17 +1,25 @@
-"""`formation vehicle`: one simulated vehicle, a MAVLink 2 process on UDP."""
+"""`formation vehicle`: one simulated vehicle, a MAVLink 2 process on UDP.
+
+It loads only what a vehicle needs (numpy, pymavlink, `protocol`, `vehicle_sim`): none of the
+ground station's planner, recorder or plots.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-from gcs.commands.options import add_rule_options, point, rule_params
-from gcs.errors import FormationError
-from gcs.positions import random_start
-from gcs.station_options import add_process_options, add_vehicle_options
-from protocol.errors import LinkError
+from protocol.errors import FormationError, LinkError
 from protocol.mavlink import is_vehicle_sysid
+from vehicle_sim.options import (
+    add_process_options,
+    add_rule_options,
+    add_vehicle_options,
+    point,
+    rule_params,
+)
+from vehicle_sim.paper import random_start
 from vehicle_sim.process import run_vehicle
-from vehicle_sim.process_core import Arena, VehicleConfig
+from vehicle_sim.vehicle import Arena, VehicleConfig
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -1,5 +1,5 @@
 """A simulated vehicle's logic without sockets or clocks: what it answers to each message, and
-one decision of the follower rule per slot. The process around it is vehicle_sim/process.py.
+one decision of the follower rule per slot. The process around it is `vehicle_sim.process`.
 
 The follower rule is `vehicle_sim.follower_rule.slot_moves` for this one vehicle (m = 1), with
 the noise keyed by its system id, so with the same seed it draws what the batch simulator draws
@@ -15,35 +15,29 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.errors import FormationError
+from protocol.errors import FormationError
 from protocol.mavlink import (
+    DEFAULT_SLOT_RATE,
+    DEFAULT_TELEMETRY_RATE,
     TYPE_MASK_POSITION_ONLY,
     TYPE_MASK_POSITION_YAW,
     VEHICLE_SYSIDS,
     MAVLinkMessage,
+    StateFlag,
     dialect,
     is_vehicle_sysid,
 )
 from protocol.messages import heartbeat, statustext
-from vehicle_sim.follower_rule import holds, slot_moves
+from vehicle_sim import paper
+from vehicle_sim.follower_rule import Neighbours, holds, slot_moves
 from vehicle_sim.params import RuleParams
 
 SETPOINT_MASKS = (TYPE_MASK_POSITION_ONLY, TYPE_MASK_POSITION_YAW)
-DEFAULT_SLOT_RATE = 6.0
-"""Real-time slots per second: the paper scenario's ~290 slots take under a minute."""
-DEFAULT_TELEMETRY_RATE = 10.0
 FRESH_SLOTS = 3
 """Real time: a relayed state older than this many slot periods no longer counts as fresh."""
 MIN_TELEMETRY_INTERVAL_US = 10_000
 """SET_MESSAGE_INTERVAL below 10 ms (above 100 Hz) is refused."""
 FIRMWARE_VERSION = (0, 1, 0)
-FLAG = {
-    "has_goal": dialect.FORMATION_STATE_FLAGS_HAS_GOAL,
-    "settled": dialect.FORMATION_STATE_FLAGS_SETTLED,
-    "waiting": dialect.FORMATION_STATE_FLAGS_WAITING,
-    "stale": dialect.FORMATION_STATE_FLAGS_REFERENCE_STALE,
-    "pending": dialect.FORMATION_STATE_FLAGS_PENDING,
-}
 ACCEPTED = dialect.MAV_RESULT_ACCEPTED
 DENIED = dialect.MAV_RESULT_DENIED
 UNSUPPORTED = dialect.MAV_RESULT_UNSUPPORTED
@@ -53,11 +47,10 @@ Reply = list[MAVLinkMessage]
 
 @dataclass(frozen=True)
 class Arena:
-    """The rectangle setpoints must lie in: the paper's 1100 x 1100 m around its 300 x 300 start
-    area at [0, 300]^2, with room for its far center (-100, 0)."""
+    """The rectangle setpoints must lie in (default: the paper's arena)."""
 
-    low: tuple[float, float] = (-400.0, -400.0)
-    high: tuple[float, float] = (700.0, 700.0)
+    low: tuple[float, float] = paper.ARENA_LOW
+    high: tuple[float, float] = paper.ARENA_HIGH
 
     def __post_init__(self) -> None:
         corners = (*self.low, *self.high)
@@ -272,7 +265,7 @@ class Vehicle:
         elif not (math.isfinite(msg.next_x) and math.isfinite(msg.next_y)):
             self.refused["state not finite"] += 1
         else:
-            settled = bool(msg.flags & FLAG["settled"])
+            settled = bool(msg.flags & StateFlag.SETTLED)
             self._seen[source] = Seen(np.array([msg.next_x, msg.next_y]), now, self._round, settled)
         return []
 
@@ -362,30 +355,34 @@ class Vehicle:
     def decide(self, now: float) -> MAVLinkMessage:
         """Decide and make this slot's move; returns the FORMATION_STATE that announces it."""
         goal, stale = self._goal_position(now)
-        flags = (FLAG["has_goal"] if self.goal is not None else 0) | (FLAG["stale"] if stale else 0)
+        flags = StateFlag(0)
+        if self.goal is not None:
+            flags |= StateFlag.HAS_GOAL
+        if stale:
+            flags |= StateFlag.REFERENCE_STALE
         move = np.zeros(2)
         if goal is not None and self.armed:
             ids, positions, settled = self._neighbours(now)
+            known = Neighbours(
+                ids[None, :], positions[None, :, :], np.ones((1, len(ids)), bool), settled[None, :]
+            )
             moves, arrived = slot_moves(
                 np.array([self.sysid]),
                 self.position[None, :],
                 goal[None, :],
-                ids[None, :],
-                positions[None, :, :],
-                np.ones((1, len(ids)), dtype=bool),
-                self.slot,
-                self.config.seed,
-                self.config.rule,
-                np.array([self._held]),
-                settled[None, :],
+                known,
+                slot=self.slot,
+                seed=self.config.seed,
+                params=self.config.rule,
+                held=np.array([self._held]),
             )
             fixed = np.array([self.goal.reference == 0])
             self._held = bool(holds(arrived, fixed, self.config.rule)[0])
             move = moves[0]
             if arrived[0]:
-                flags |= FLAG["settled"]
+                flags |= StateFlag.SETTLED
             elif not move.any():
-                flags |= FLAG["waiting"]
+                flags |= StateFlag.WAITING
         before, self.position = self.position, self.position + move
         self._velocity = move * self.config.slot_rate
         state = self._state(before, self.position, flags)
@@ -426,11 +423,11 @@ class Vehicle:
     def _state(self, at: np.ndarray, then: np.ndarray, flags: int) -> MAVLinkMessage:
         phase = 0 if self.goal is None else self.goal.phase
         return dialect.MAVLink_formation_state_message(
-            self.slot, phase, at[0], at[1], then[0], then[1], flags
+            self.slot, phase, at[0], at[1], then[0], then[1], int(flags)
         )
 
     def _pending_state(self) -> MAVLinkMessage:
-        flags = FLAG["pending"] | (FLAG["has_goal"] if self.goal is not None else 0)
+        flags = StateFlag.PENDING | (StateFlag.HAS_GOAL if self.goal is not None else 0)
         return self._state(self.position, self.position, flags)
 
     def _boot_ms(self, now: float) -> int:

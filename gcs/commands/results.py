@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from gcs.report import REPORT_NAMES
 from gcs.station import PhaseResult
 from gcs.tables import format_table
-from vehicle_sim.report import REPORT_NAMES
 
 COLUMNS = (*REPORT_NAMES, "wall_s")
 

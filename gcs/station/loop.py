@@ -18,14 +18,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.formations import Formation
+from gcs.neighbours import neighbours, sensing_radius
 from gcs.orders import Orders, goals, orders_for
 from gcs.plan import Phase
+from gcs.report import PhaseReport, PhaseTally, SimParams
 from gcs.scenario import Scenario, phases_of
-from gcs.station_observer import NullObserver, Observer
-from gcs.station_orders import acknowledged, is_follow, order_messages
-from gcs.station_swarm import PENDING, Swarm, Tracked
+from gcs.station.messages import acknowledged, is_follow, order_messages
+from gcs.station.observer import EventKind, NullObserver, Observer
+from gcs.station.swarm import Swarm, Tracked, is_pending
 from protocol.link import Link, Received
 from protocol.mavlink import (
+    DEFAULT_SLOT_RATE,
     HEARTBEAT_PERIOD_S,
     LOST_AFTER_S,
     VEHICLE_COMPID,
@@ -33,11 +36,7 @@ from protocol.mavlink import (
     dialect,
 )
 from protocol.messages import heartbeat
-from vehicle_sim.batch import SimParams
-from vehicle_sim.neighbours import neighbours, sensing_radius
-from vehicle_sim.process import Timer
-from vehicle_sim.process_core import DEFAULT_SLOT_RATE
-from vehicle_sim.report import PhaseReport, PhaseTally
+from protocol.timers import Timer
 
 ORDER_PERIOD_S = 0.4
 """Orders are re-sent this often: setpoints streamed above 2 Hz, FORMATION_FOLLOW until
@@ -152,7 +151,7 @@ class Station:
         self.sysids = self._wanted()
         if self.config.lockstep:
             states = [self.swarm.vehicles[s].state for s in self.sysids]
-            self.slot = max(s.slot + (0 if _pending(s) else 1) for s in states)
+            self.slot = max(s.slot + (0 if is_pending(s) else 1) for s in states)
 
     def _wanted(self) -> list[int]:
         return self.sysids or self.swarm.present()[: self.config.vehicles]
@@ -174,15 +173,15 @@ class Station:
             PhaseTally.start(len(self.sysids)),
             [-np.inf] * len(messages),
             {
-                s: state.slot - 1 if _pending(state) else state.slot
+                s: state.slot - 1 if is_pending(state) else state.slot
                 for s, state in zip(self.sysids, states, strict=True)
             },
         )
         self._flight = flight
-        self._event("plan_computed", self._plan_data(flight))
+        self._event(EventKind.PLAN_COMPUTED, self._plan_data(flight))
         self._stream_orders()
         started = {"phase": flight.number, "name": phase.name, "slot": self.slot}
-        self._event("phase_started", started)
+        self._event(EventKind.PHASE_STARTED, started)
         if self.config.lockstep:
             self._wait(self._all_acknowledged)
         else:
@@ -199,7 +198,7 @@ class Station:
             phase.name, phase.estimated_cost, final, goals(orders, final), slots, calm >= sim.hold
         )
         result = PhaseResult(report, self._clock() - began)
-        self._event("phase_finished", {"phase": flight.number} | result.as_dict())
+        self._event(EventKind.PHASE_FINISHED, {"phase": flight.number} | result.as_dict())
         return result
 
     def _plan_data(self, flight: _Flight) -> dict:
@@ -292,7 +291,7 @@ class Station:
             self.link.broadcast(heartbeat(dialect.MAV_TYPE_GCS))
         for vehicle in self.swarm.newly_lost(now, self.config.lost_after_s):
             silent = now - vehicle.heard_s
-            self._event("vehicle_lost", {"sysid": vehicle.sysid, "silent_s": silent})
+            self._event(EventKind.VEHICLE_LOST, {"sysid": vehicle.sysid, "silent_s": silent})
             if vehicle.sysid in self.sysids:
                 raise StationError(f"vehicle {vehicle.sysid} lost: silent for {silent:.1f} s")
         self._ask_vehicles(now)
@@ -304,7 +303,9 @@ class Station:
         msg = received.msg
         news, vehicle = self.swarm.heard(msg, self._clock())
         if news == "found":
-            self._event("vehicle_found", {"sysid": vehicle.sysid, "address": list(received.peer)})
+            self._event(
+                EventKind.VEHICLE_FOUND, {"sysid": vehicle.sysid, "address": list(received.peer)}
+            )
         elif news is not None:
             self._refuse(f"{msg.get_type()} {news}", msg)
             return
@@ -319,7 +320,7 @@ class Station:
 
     def _count_move(self, vehicle: Tracked, msg: MAVLinkMessage) -> None:
         flight = self._flight
-        if flight is None or _pending(msg):
+        if flight is None or is_pending(msg):
             return
         if msg.slot <= flight.counted[vehicle.sysid]:
             return
@@ -370,12 +371,12 @@ class Station:
 
     # -- observer -----------------------------------------------------------------------------
 
-    def _event(self, kind: str, data: dict) -> None:
+    def _event(self, kind: EventKind, data: dict) -> None:
         self.observer.event(time.time(), kind, data)
 
     def _refuse(self, reason: str, msg: MAVLinkMessage) -> None:
         self.refused[reason] += 1
-        self._event("refused_input", {"reason": reason, "sysid": msg.get_srcSystem()})
+        self._event(EventKind.REFUSED_INPUT, {"reason": reason, "sysid": msg.get_srcSystem()})
 
     def _scene(self, flight: _Flight, positions: np.ndarray) -> None:
         current = goals(flight.orders, positions)
@@ -397,7 +398,3 @@ class Station:
             "refused": dict(self.refused),
             "missing_frames": sum(missing.values()),
         }
-
-
-def _pending(state: MAVLinkMessage) -> bool:
-    return bool(state.flags & PENDING)

@@ -6,37 +6,18 @@ re-planning each forming phase from the positions the swarm actually reached.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.errors import FormationError
 from gcs.formations import Formation
+from gcs.modes import Mode
+from gcs.neighbours import neighbours, sensing_radius
 from gcs.orders import Orders, goals, on_the_wire, orders_for
 from gcs.plan import Phase
+from gcs.report import PhaseReport, PhaseTally, SimParams
 from gcs.scenario import Scenario, Step, phases_of
-from vehicle_sim.follower_rule import holds, slot_moves
-from vehicle_sim.neighbours import neighbours, sensing_radius
-from vehicle_sim.params import RuleParams
-from vehicle_sim.report import PhaseReport, PhaseTally
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """rule: the follower rule's parameters; collision_distance: closer than this counts as a
-    collision; max_slots: a phase not reached by then is given up; hold: slots every vehicle must
-    stay in its innermost ring for the formation to count as reached."""
-
-    rule: RuleParams = field(default_factory=RuleParams)
-    collision_distance: float = 1.0
-    max_slots: int = 3000
-    hold: int = 3
-
-    def __post_init__(self) -> None:
-        if not self.collision_distance >= 0:
-            raise FormationError(f"collision distance must be >= 0, got {self.collision_distance}")
-        if self.max_slots < 1 or self.hold < 1:
-            raise FormationError("max_slots and hold must be at least 1")
+from vehicle_sim.follower_rule import Neighbours, holds, slot_moves
 
 
 @dataclass
@@ -74,10 +55,10 @@ def step(state: SlotState, orders: Orders, slot: int, seed: int, params: SimPara
     state.tally.observe(positions, index, present, params.collision_distance)
     current_goals = goals(orders, relayed)
     last_arrived = np.zeros(len(ids), bool) if state.arrived is None else state.arrived
+    known = Neighbours(ids[index], relayed[index], present, last_arrived[index])
     moves, arrived = slot_moves(
-        ids, positions, current_goals, ids[index], relayed[index], present, slot, seed, rule,
-        state.held, last_arrived[index],
-    )  # fmt: skip
+        ids, positions, current_goals, known, slot=slot, seed=seed, params=rule, held=state.held
+    )
     state.arrived = arrived
     state.held = holds(arrived, orders.reference < 0, rule)
     state.positions = positions + moves
@@ -119,7 +100,7 @@ def run_phase(
 def simulate_conversion(
     start,
     formation: Formation,
-    mode: str = "center",
+    mode: Mode = Mode.CENTER,
     center=None,
     leader: int | None = None,
     d0: float | None = None,

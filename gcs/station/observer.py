@@ -3,8 +3,8 @@ and the scene once per slot. The default observer does nothing."""
 
 from __future__ import annotations
 
-import json
-from typing import Protocol, TextIO
+from enum import StrEnum
+from typing import Protocol
 
 from protocol.address import SockAddr
 from protocol.link import Direction
@@ -12,14 +12,16 @@ from protocol.mavlink import MAVLinkMessage
 
 Point = tuple[float, float]
 
-EVENT_KINDS = (
-    "vehicle_found",
-    "vehicle_lost",
-    "plan_computed",
-    "phase_started",
-    "phase_finished",
-    "refused_input",
-)
+
+class EventKind(StrEnum):
+    """What the station tells an observer happened (the recording's /events)."""
+
+    VEHICLE_FOUND = "vehicle_found"
+    VEHICLE_LOST = "vehicle_lost"
+    PLAN_COMPUTED = "plan_computed"
+    PHASE_STARTED = "phase_started"
+    PHASE_FINISHED = "phase_finished"
+    REFUSED_INPUT = "refused_input"
 
 
 class Observer(Protocol):
@@ -35,8 +37,8 @@ class Observer(Protocol):
     ) -> None:
         """Every frame received (msg None if the link dropped it) or sent: the Link's on_frame."""
 
-    def event(self, time_s: float, kind: str, data: dict) -> None:
-        """One of EVENT_KINDS with JSON-ready data."""
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
+        """An event with JSON-ready data."""
 
     def scene(
         self,
@@ -67,47 +69,6 @@ class NullObserver:
 
     def close(self) -> None:
         pass
-
-
-class EventLines(NullObserver):
-    """Writes each event as one JSON line: {"time_s": ..., "event": kind, ...data}."""
-
-    def __init__(self, stream: TextIO) -> None:
-        self._stream = stream
-
-    def event(self, time_s: float, kind: str, data: dict) -> None:
-        print(json.dumps({"time_s": time_s, "event": kind} | data), file=self._stream, flush=True)
-
-
-class ProgressLines(NullObserver):
-    """A line per step, for a person watching: vehicles found or lost, phases started and
-    finished with their figures."""
-
-    def __init__(self, stream: TextIO, prefix: str) -> None:
-        self._stream = stream
-        self._prefix = prefix
-        self._found: set[int] = set()
-
-    def event(self, time_s: float, kind: str, data: dict) -> None:
-        line = self._line(kind, data)
-        if line:
-            print(f"{self._prefix}: {line}", file=self._stream, flush=True)
-
-    def _line(self, kind: str, data: dict) -> str | None:
-        if kind == "vehicle_found":
-            self._found.add(data["sysid"])
-            return f"vehicle {data['sysid']} found ({len(self._found)} so far)"
-        if kind == "vehicle_lost":
-            return f"vehicle {data['sysid']} lost (silent {data['silent_s']:.1f} s)"
-        if kind == "phase_started":
-            return f"phase {data['phase']} ({data['name']}) started"
-        if kind == "phase_finished":
-            outcome = "reached" if data["reached"] else "NOT reached"
-            return (
-                f"phase {data['phase']} ({data['name']}) {outcome} in {data['slots']} slots, "
-                f"{data['wall_s']:.1f} s, {data['collisions']} collisions"
-            )
-        return None
 
 
 class Observers:

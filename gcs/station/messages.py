@@ -5,10 +5,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from gcs.modes import PhaseKind
 from gcs.orders import Orders
 from gcs.plan import Phase
-from gcs.station_swarm import HAS_GOAL, Tracked
-from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, dialect
+from gcs.station.swarm import Tracked
+from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, StateFlag, dialect
 from protocol.messages import position_target
 
 
@@ -20,7 +21,7 @@ def order_messages(
     messages = []
     for i, sysid in enumerate(sysids):
         x, y = (float(v) for v in orders.target[i])
-        if phase.kind == "leader":
+        if phase.kind == PhaseKind.LEADER:
             reference = orders.reference[i]
             reference_system = sysids[reference] if reference >= 0 else 0
             messages.append(
@@ -46,5 +47,7 @@ def acknowledged(vehicle: Tracked, order: MAVLinkMessage) -> bool:
     if is_follow(order):
         return state.phase == order.phase
     return (
-        state.phase == 0 and bool(state.flags & HAS_GOAL) and vehicle.target == (order.x, order.y)
+        state.phase == 0
+        and bool(state.flags & StateFlag.HAS_GOAL)
+        and vehicle.target == (order.x, order.y)
     )

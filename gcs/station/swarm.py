@@ -8,11 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.mavlink import MAVLinkMessage, dialect, is_vehicle_sysid
+from protocol.mavlink import MAVLinkMessage, StateFlag, dialect, is_vehicle_sysid
 
-SETTLED = dialect.FORMATION_STATE_FLAGS_SETTLED
-PENDING = dialect.FORMATION_STATE_FLAGS_PENDING
-HAS_GOAL = dialect.FORMATION_STATE_FLAGS_HAS_GOAL
 REFUSED_UNKNOWN = "from an unknown system"
 REFUSED_NOT_FINITE = "not finite"
 
@@ -39,11 +36,16 @@ class Tracked:
     def decided(self, slot: int) -> bool:
         """Whether its latest state is its decision for `slot`."""
         state = self.state
-        return state is not None and state.slot == slot and not state.flags & PENDING
+        return state is not None and state.slot == slot and not is_pending(state)
 
     def settled(self) -> bool:
         state = self.state
-        return state is not None and bool(state.flags & SETTLED) and not state.flags & PENDING
+        return state is not None and bool(state.flags & StateFlag.SETTLED) and not is_pending(state)
+
+
+def is_pending(state: MAVLinkMessage) -> bool:
+    """Whether a FORMATION_STATE announces a goal with no move decided for it yet."""
+    return bool(state.flags & StateFlag.PENDING)
 
 
 def is_vehicle_heartbeat(msg: MAVLinkMessage) -> bool:

@@ -1,0 +1,49 @@
+"""The station's events as lines on a terminal: one JSON line each, or a line per step."""
+
+from __future__ import annotations
+
+import json
+from typing import TextIO
+
+from gcs.station.observer import EventKind, NullObserver
+
+
+class EventLines(NullObserver):
+    """Writes each event as one JSON line: {"time_s": ..., "event": kind, ...data}."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        print(json.dumps({"time_s": time_s, "event": kind} | data), file=self._stream, flush=True)
+
+
+class ProgressLines(NullObserver):
+    """A line per step, for a person watching: vehicles found or lost, phases started and
+    finished with their figures."""
+
+    def __init__(self, stream: TextIO, prefix: str) -> None:
+        self._stream = stream
+        self._prefix = prefix
+        self._found: set[int] = set()
+
+    def event(self, time_s: float, kind: str, data: dict) -> None:
+        line = self._line(kind, data)
+        if line:
+            print(f"{self._prefix}: {line}", file=self._stream, flush=True)
+
+    def _line(self, kind: str, data: dict) -> str | None:
+        if kind == EventKind.VEHICLE_FOUND:
+            self._found.add(data["sysid"])
+            return f"vehicle {data['sysid']} found ({len(self._found)} so far)"
+        if kind == EventKind.VEHICLE_LOST:
+            return f"vehicle {data['sysid']} lost (silent {data['silent_s']:.1f} s)"
+        if kind == EventKind.PHASE_STARTED:
+            return f"phase {data['phase']} ({data['name']}) started"
+        if kind == EventKind.PHASE_FINISHED:
+            outcome = "reached" if data["reached"] else "NOT reached"
+            return (
+                f"phase {data['phase']} ({data['name']}) {outcome} in {data['slots']} slots, "
+                f"{data['wall_s']:.1f} s, {data['collisions']} collisions"
+            )
+        return None

@@ -1,0 +1,114 @@
+"""Command-line options of a simulated vehicle, shared with the ground station's commands: the
+follower rule's parameters, points, signing, the clocks and the telemetry rate."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import fields
+
+import numpy as np
+
+from protocol.mavlink import DEFAULT_SLOT_RATE, DEFAULT_TELEMETRY_RATE
+from protocol.signing import key_from_hex
+from vehicle_sim.params import RuleParams
+
+
+def point(text: str) -> np.ndarray:
+    """An "X,Y" option value as a finite 2-vector."""
+    try:
+        x, y = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y, got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"coordinates must be finite, got {text!r}")
+    return np.array([x, y])
+
+
+def signing_key(text: str) -> bytes:
+    """A --signing-key value: 64 hex digits."""
+    try:
+        return key_from_hex(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_process_options(parser: argparse.ArgumentParser) -> None:
+    """Signing, lockstep and the slot rate: what the GCS and its vehicles must agree on."""
+    parser.add_argument(
+        "--signing-key",
+        type=signing_key,
+        metavar="HEX",
+        help="sign every frame and refuse unsigned or wrongly signed ones (32 bytes in hex)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="slots advance when every vehicle reported the last one (default: real time)",
+    )
+    parser.add_argument(
+        "--slot-rate",
+        type=float,
+        default=DEFAULT_SLOT_RATE,
+        metavar="HZ",
+        help=f"real-time slots per second (default {DEFAULT_SLOT_RATE:g})",
+    )
+
+
+def add_vehicle_options(parser: argparse.ArgumentParser) -> None:
+    """The seed (start positions and noise) and the telemetry rate of simulated vehicles."""
+    parser.add_argument("--seed", type=int, default=0, metavar="K", help="start and noise seed")
+    parser.add_argument(
+        "--telemetry-rate",
+        type=float,
+        default=DEFAULT_TELEMETRY_RATE,
+        metavar="HZ",
+        help=f"LOCAL_POSITION_NED per second (default {DEFAULT_TELEMETRY_RATE:g})",
+    )
+
+
+def add_rule_options(parser: argparse.ArgumentParser) -> None:
+    """The follower rule's parameters; defaults are the paper's."""
+    rule = RuleParams()
+    group = parser.add_argument_group("follower rule and sensing (defaults: the paper's)")
+    group.add_argument("--radius", type=float, default=rule.radius, help="R of the disc R_m")
+    group.add_argument("--rings", type=int, default=rule.rings, help="n_r (b = log2 n_r bits)")
+    group.add_argument("--bits", type=float, help="b: sets rings = round(2^b)")
+    group.add_argument("--sectors", type=int, default=rule.sectors, help="n_theta")
+    group.add_argument("--u-max", type=float, default=rule.u_max, help="largest step per slot")
+    group.add_argument("--safety", type=float, default=rule.safety, help="safety distance")
+    group.add_argument("--measurements", type=int, default=rule.measurements, help="n samples")
+    group.add_argument("--sigma", type=float, default=rule.sigma, help="range noise std")
+    group.add_argument("--bearing-sigma", type=float, default=rule.bearing_sigma)
+    group.add_argument("--l0", type=float, default=rule.l0, help="prior radius of the bound")
+    group.add_argument(
+        "--latch", action="store_true", help="stop for good in the innermost ring (eq 12 literally)"
+    )
+
+
+def rule_params(args: argparse.Namespace) -> RuleParams:
+    """The RuleParams the rule options describe (FormationError on nonsense)."""
+    return RuleParams(
+        radius=args.radius,
+        rings=args.rings if args.bits is None else round(2**args.bits),
+        sectors=args.sectors,
+        u_max=args.u_max,
+        safety=args.safety,
+        measurements=args.measurements,
+        sigma=args.sigma,
+        bearing_sigma=args.bearing_sigma,
+        l0=args.l0,
+        latch=args.latch,
+    )
+
+
+def rule_arguments(rule: RuleParams) -> list[str]:
+    """The command-line options that give a child process exactly these rule parameters."""
+    arguments = []
+    for f in fields(rule):
+        option, value = f"--{f.name.replace('_', '-')}", getattr(rule, f.name)
+        if not isinstance(value, bool):
+            arguments.append(f"{option}={value!r}")
+        elif value:
+            arguments.append(option)
+    return arguments
