@@ -17,12 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_process_harness import (
-    free_port,
-    gcs_port,
-    spawn_fixture,  # noqa: F401 (a fixture)
-    vehicle_args,
-)
+from harness import free_port, gcs_port, vehicle_args
 from test_process_lockstep import assert_same_run
 
 from gcs.batch_simulator import simulate_scenario
@@ -31,10 +26,13 @@ from vehicle_sim.paper import random_start
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("MAVProxy") is None or not MAVPROXY.exists(),
-    reason="MAVProxy is not installed (pip install MAVProxy)",
-)
+pytestmark = [
+    pytest.mark.process,
+    pytest.mark.skipif(
+        importlib.util.find_spec("MAVProxy") is None or not MAVPROXY.exists(),
+        reason="MAVProxy is not installed (pip install MAVProxy)",
+    ),
+]
 
 
 def test_lockstep_through_mavproxy_matches_the_batch_simulator(spawn, tmp_path):

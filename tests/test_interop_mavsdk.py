@@ -8,12 +8,7 @@ import math
 import time
 
 import pytest
-from test_process_harness import (
-    TIMEOUT_S,
-    free_port,
-    spawn_fixture,  # noqa: F401 (a fixture)
-    vehicle_args,
-)
+from harness import TIMEOUT_S, free_port, vehicle_args
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4", reason="MAVSDK-Python 4.x not installed")
 from mavsdk.plugins.action import Action  # noqa: E402
@@ -22,6 +17,8 @@ from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 
 START = (10.0, 20.0)
 GOAL = (45.0, -15.0)
+
+pytestmark = pytest.mark.process
 
 
 def wait_position(telemetry: Telemetry, x: float, y: float, within: float) -> tuple:

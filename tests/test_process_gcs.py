@@ -10,17 +10,16 @@ import socket
 import struct
 
 import pytest
-from test_process_harness import (
-    gcs_port,
-    spawn_fixture,  # noqa: F401 (a fixture)
-    vehicle_args,
-)
+from harness import gcs_port, vehicle_args
 
 from gcs.cli import main
 from protocol.link import Link
 from protocol.mavlink import dialect
+from protocol.messages import heartbeat
 
 KEY = "5a" * 32
+
+pytestmark = pytest.mark.process
 
 
 def gcs_args(*extra: str) -> list[str]:
@@ -141,8 +140,13 @@ def test_signed_gcs_and_vehicles_fly_and_unsigned_vehicles_are_never_found(spawn
     assert json.loads(signed.stdout.lines[-1])["phases"][0]["reached"]
     assert summary(signed)["rx_dropped"] == 0
 
+    # The unsigned vehicle is played by the test: a vehicle process could start after the GCS
+    # has given up, and the GCS would then have dropped nothing.
     lonely = spawn(*gcs_args("--vehicles=2", "--formation=line", "--wait=3", signing))
-    spawn(*vehicle_args(1, gcs_port(lonely)))
+    with Link(f"udpout:127.0.0.1:{gcs_port(lonely)}", source_system=1, source_component=1) as own:
+        while lonely.process.poll() is None:
+            own.send(heartbeat(dialect.MAV_TYPE_QUADROTOR))
+            own.poll(0.1)
     assert lonely.wait() == 1
     assert any("0 of 2 vehicles ready after 3 s" in line for line in lonely.stderr.lines)
     assert summary(lonely)["dropped"]["unsigned"] > 0

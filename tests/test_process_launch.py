@@ -10,16 +10,16 @@ import signal
 import time
 from pathlib import Path
 
-from test_process_harness import (
-    TIMEOUT_S,
-    spawn_fixture,  # noqa: F401 (a fixture)
-)
+import pytest
+from harness import TIMEOUT_S
 
 from gcs.commands.results import COLUMNS
 from gcs.recording.reader import read_recording
 from gcs.report import REPORT_NAMES
 
 PHASE_KEYS = {"name", "wall_s", *REPORT_NAMES}
+
+pytestmark = pytest.mark.process
 
 
 def children_of(pid: int) -> list[int]:

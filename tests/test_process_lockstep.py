@@ -8,17 +8,15 @@ import json
 
 import numpy as np
 import pytest
-from test_process_harness import (
-    gcs_port,
-    spawn_fixture,  # noqa: F401 (a fixture)
-    vehicle_args,
-)
+from harness import gcs_port, vehicle_args
 
 from gcs.batch_simulator import simulate_scenario
 from gcs.report import SimParams
 from gcs.scenario import PAPER
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
+
+pytestmark = pytest.mark.process
 
 
 def assert_same_run(phases: list[dict], reports: list[dict], runs) -> None:

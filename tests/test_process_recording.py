@@ -6,13 +6,11 @@ import signal
 import time
 
 import pytest
-from test_process_harness import (
-    gcs_port,
-    spawn_fixture,  # noqa: F401 (a fixture)
-    vehicle_args,
-)
+from harness import gcs_port, vehicle_args
 
 from gcs.recording.reader import read_recording
+
+pytestmark = pytest.mark.process
 
 
 def fly_until_phase_started(spawn, log):

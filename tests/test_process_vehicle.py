@@ -9,7 +9,8 @@ import os
 import socket
 import struct
 
-from test_process_harness import hub_fixture, of_type, receive, spawn_fixture, vehicle_args  # noqa: F401 (fixtures)
+import pytest
+from harness import of_type, receive, vehicle_args
 
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
@@ -18,6 +19,8 @@ from protocol.messages import position_target
 KEY = "11" * 32
 START = (10.0, 20.0)
 PENDING = dialect.FORMATION_STATE_FLAGS_PENDING
+
+pytestmark = pytest.mark.process
 
 
 def start(spawn, hub: Link, sysid: int = 1, *extra: str):

@@ -16,6 +16,8 @@ from gcs.recording.wire import parse_entries
 
 CHILD = Path(__file__).with_name("recording_child.py")
 
+pytestmark = pytest.mark.process
+
 
 class Child:
     """The recording process, in a session of its own (with its writer process)."""

@@ -1,6 +1,6 @@
 """What the process tests share: `formation` child processes whose output lines are collected
 as they come, free loopback ports, and waiting on conditions with timeouts (never fixed sleeps).
-This module has no tests of its own."""
+The fixtures built on them are in conftest.py."""
 
 from __future__ import annotations
 
@@ -11,12 +11,9 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-
-import pytest
+from collections.abc import Callable
 
 from protocol.link import Link, Received
-from protocol.mavlink import GCS_COMPID, GCS_SYSID
 
 CLI = [sys.executable, "-m", "gcs.cli"]
 TIMEOUT_S = 60.0
@@ -128,31 +125,6 @@ class Child:
         if self.process.poll() is None:
             self.process.kill()
         self.process.wait()
-
-
-@pytest.fixture(name="spawn")
-def spawn_fixture(tmp_path) -> Iterator[Callable[..., Child]]:
-    """Start `formation` children (spawn(*args)) or other tools (spawn(command=[...])), by
-    default in the test's temporary directory (so recordings land in its logs/); every one is
-    killed when the test ends."""
-    children: list[Child] = []
-
-    def start(*args: str, command: list[str] | None = None, cwd: str | None = None) -> Child:
-        command = CLI + [str(a) for a in args] if command is None else command
-        child = Child(command, cwd or str(tmp_path))
-        children.append(child)
-        return child
-
-    yield start
-    for child in children:
-        child.kill()
-
-
-@pytest.fixture(name="hub")
-def hub_fixture() -> Iterator[Link]:
-    """A ground-station Link on an ephemeral loopback port, played by the test."""
-    with Link("udpin:127.0.0.1:0", source_system=GCS_SYSID, source_component=GCS_COMPID) as link:
-        yield link
 
 
 def gcs_port(gcs: Child) -> int:
