@@ -81,8 +81,8 @@ def _assign_given_leader(positions: np.ndarray, formation: Formation, leader: in
     n, lead = formation.size, formation.leading_slot
     rows = np.delete(np.arange(n), leader)
     cols = np.delete(np.arange(n), lead)
-    # Any translation of either side leaves the optimal permutation unchanged (section 3 of
-    # SPEC.md); centring both makes the solve fast.
+    # Any translation of either side adds only row and column constants to the squared-distance
+    # cost, so the optimal permutation is unchanged; centring both makes the solve fast.
     followers = positions[rows] - positions[rows].mean(axis=0)
     targets = formation.slots[cols] - formation.slots[cols].mean(axis=0)
     r, c = linear_sum_assignment(squared_distances(followers, targets))

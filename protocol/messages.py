@@ -1,4 +1,4 @@
-"""Builders for the standard messages whose conventions the project fixes (SPEC section 8)."""
+"""Builders for the standard messages whose conventions the project fixes (docs/protocol.md)."""
 
 from protocol.mavlink import (
     TYPE_MASK_POSITION_ONLY,

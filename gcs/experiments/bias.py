@@ -16,11 +16,12 @@ from gcs import bounds, formations
 from gcs.batch_simulator import simulate_conversion
 from gcs.experiments.output import Table, markdown_table, number, yes_no
 from gcs.experiments.running import Config, TrialRunner, trial_seeds
+from gcs.modes import Mode
 from gcs.report import SimParams
-from vehicle_sim.paper import random_start
+from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 
-VEHICLES, AREA, RADIUS, L0, BEARING_SIGMA = 15, 28800.0, 200.0, 120.0, 0.05
+RADIUS, L0, BEARING_SIGMA = 200.0, 120.0, 0.05
 # Every robot is within a few metres of its goal by slot 250 (the rule closes in one ring width,
 # 1 m, a slot inside R_m); after that the bias is stationary. Runs whose stopping test never
 # holds for all 15 at once (small n) end here.
@@ -118,9 +119,9 @@ def trial(task: tuple[Point, int, int, bool]) -> TrialResult:
         latch=latch,
     )
     params = SimParams(rule, max_slots=MAX_SLOTS)
-    start = random_start(VEHICLES, trial_seed)
-    formation = formations.circle(VEHICLES, AREA)
-    (run,) = simulate_conversion(start, formation, "center", params=params, seed=trial_seed)
+    start = paper.random_start(paper.VEHICLES, trial_seed)
+    formation = formations.circle(paper.VEHICLES, paper.AREA)
+    (run,) = simulate_conversion(start, formation, Mode.CENTER, params=params, seed=trial_seed)
     error = np.linalg.norm(run.trajectory[-1] - run.final_goals, axis=1)
     return TrialResult(
         run.report.formation_bias, float(error.max()), run.report.reached, run.report.slots
@@ -325,14 +326,14 @@ def summary(result: Bias) -> str:
     )
     return f"""# Formation bias (paper Fig 12)
 
-{result.trials} trials per point (seed {result.seed}): 15 robots form the circle (S = 28800)
-around the system center from a random start; R = 200, bearing noise 0.05, l0 = 120 for the
-bounds; the simulator's other settings at their defaults (U_max 5, 32 sectors, safety 5 m);
-stop rule: {rule}. The
-bias is eq 14 (`formation_bias`) when the formation counts as reached (every robot in its
-innermost ring for 3 slots), or after {MAX_SLOTS} slots if that never happens ("reached" counts
-the trials where it did). theorem1 is eq 24 as published, corrected the errata-corrected bound
-(docs/bounds.md); "below" means the bound is below the mean measured bias.
+{result.trials} trials per point (seed {result.seed}): {paper.VEHICLES} robots form the circle
+(S = {paper.AREA:g}) around the system center from a random start; R = 200, bearing noise 0.05,
+l0 = 120 for the bounds; the simulator's other settings at their defaults (U_max 5, 32 sectors,
+safety 5 m); stop rule: {rule}. The bias is eq 14 (`formation_bias`) when the formation counts
+as reached (every robot in its innermost ring for 3 slots), or after {MAX_SLOTS} slots if that
+never happens ("reached" counts the trials where it did). theorem1 is eq 24 as published,
+corrected the errata-corrected bound (docs/bounds.md); "below" means the bound is below the mean
+measured bias.
 
 The fit is linear least squares over all trials, bias = a + c x, in the scale the swept
 parameter acts through: x = sigma/sqrt(n), the standard deviation of the averaged range, for

@@ -20,9 +20,8 @@ from gcs.modes import Mode
 from gcs.orders import on_the_wire
 from gcs.plan import Phase
 from gcs.report import REPORT_NAMES, PhaseReport, SimParams
-from vehicle_sim.paper import random_start
+from vehicle_sim import paper
 
-VEHICLES, AREA = 15, 28800.0
 CASES = (("square", Mode.LEADER), ("circle", Mode.CENTER))
 STRATEGIES = ("hungarian", "fixed", "random")
 FULL_TRIALS, QUICK_TRIALS = 200, 8
@@ -92,11 +91,11 @@ def trial(task: tuple[int, int]) -> list[TrialRow]:
     """Worker: the six runs of one trial; task = (seed, trial)."""
     seed, index = task
     start_seed, *permutation_seeds = trial_seeds(seed, index, 1 + len(CASES))
-    start = random_start(VEHICLES, start_seed)
+    start = paper.random_start(paper.VEHICLES, start_seed)
     reported = on_the_wire(start)  # the GCS plans from positions as reported over the link
     rows = []
     for (shape, mode), permutation_seed in zip(CASES, permutation_seeds, strict=True):
-        formation = formations.make(shape, VEHICLES, AREA)
+        formation = formations.make(shape, paper.VEHICLES, paper.AREA)
         for strategy in STRATEGIES:
             arrangement = arrange(strategy, reported, formation, mode, permutation_seed)
             name = f"{shape} ({mode}, {strategy})"
@@ -199,12 +198,12 @@ def summary(result: CostComparison) -> str:
     figures = "\n".join(f"- `{name}` ({case})" for case, name in FIGURES.items())
     return f"""# Cost comparison (paper Fig 10, 11)
 
-{n} trials (seed {result.seed}), 15 robots from a random start each, flown with the paper's
-illustration settings (R = 300, b = 7, sigma = 1). Cases: the square with a leader (Hungarian:
-the best leader and arrangement, eq 4 and 6; fixed and random: the robot given the leading slot
-leads) and the circle around the centroid (eq 5 and 7). Fixed: robot i takes slot i; random: a
-seeded random permutation per trial. Costs are sums of squared metres; the standard deviation is
-the sample one.
+{n} trials (seed {result.seed}), {paper.VEHICLES} robots from a random start each, flown with
+the paper's illustration settings (R = 300, b = 7, sigma = 1). Cases: the square with a leader
+(Hungarian: the best leader and arrangement, eq 4 and 6; fixed and random: the robot given the
+leading slot leads) and the circle around the centroid (eq 5 and 7). Fixed: robot i takes slot
+i; random: a seeded random permutation per trial. Costs are sums of squared metres; the standard
+deviation is the sample one.
 
 ## Cost per strategy
 

@@ -12,7 +12,7 @@ from gcs.experiments.running import Config, TrialRunner
 from gcs.modes import PhaseKind
 from gcs.report import REPORT_NAMES, SimParams
 from gcs.scenario import PAPER, Step
-from vehicle_sim.paper import random_start
+from vehicle_sim import paper
 
 # The paper's estimated / practical cost for each conversion of PAPER, in order.
 PAPER_COSTS = ((72000.0, 150860.0), (27211.0, 27470.0), (15642.0, 15652.0), (2.71e6, 2.76e6))
@@ -79,7 +79,7 @@ class Illustration:
 
 def fly(seed: int) -> list[PhaseRun]:
     """The paper's scenario from random_start(15, seed), at the paper's illustration settings."""
-    return simulate_scenario(random_start(PAPER.vehicles, seed), PAPER, SimParams(), seed)
+    return simulate_scenario(paper.random_start(PAPER.vehicles, seed), PAPER, SimParams(), seed)
 
 
 def group(runs: list[PhaseRun]) -> list[tuple[PhaseRun, ...]]:
@@ -181,9 +181,10 @@ def summary(result: Illustration) -> str:
     figures = "\n".join(f"- `{name}`" for name in figure_files(result))
     return f"""# Illustration (paper Fig 6-9)
 
-The paper's scenario (15 robots from `random_start(15, {result.seed})`, S = 28800, R = 300,
-b = 7, sigma = 1): square with a leader, then circle, triangle (system's center, Theorem 2),
-then circle around the far center (-100, 0). Costs are sums of squared metres.
+The paper's scenario ({paper.VEHICLES} robots from `random_start({paper.VEHICLES},
+{result.seed})`, S = {paper.AREA:g}, R = 300, b = 7, sigma = 1): square with a leader, then
+circle, triangle (system's center, Theorem 2), then circle around the far center (-100, 0).
+Costs are sums of squared metres.
 
 - estimated, practical: summed over the conversion's phases; a phase's estimate is eq 2 or 3
   (an approach phase: n |translation|^2), its practical cost the sum over robots of the squared
