@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 
 from protocol.link import Link, Received
+from protocol.mavlink import MAVLinkMessage, dialect
 
 CLI = [sys.executable, "-m", "gcs.cli"]
 TIMEOUT_S = 60.0
@@ -151,3 +152,10 @@ def receive(link: Link, done: Callable[[list[Received]], bool], timeout: float =
 
 def of_type(got: list[Received], kind: str) -> list:
     return [r.msg for r in got if r.msg.get_type() == kind]
+
+
+def from_system(msg: MAVLinkMessage, sysid: int, compid: int = 1, seq: int = 0) -> MAVLinkMessage:
+    """msg as it arrives from system sysid: packed with that header, then parsed back."""
+    sender = dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    sender.seq = seq
+    return dialect.MAVLink(None).parse_char(msg.pack(sender))

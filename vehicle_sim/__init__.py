@@ -1,1 +1,2 @@
-"""Simulated vehicles: the follower rule, sensing, the batch simulator and the vehicle process."""
+"""What one simulated vehicle is: the follower rule, its sensing and noise, its parameters, its
+socket-free logic and the vehicle process. Imports only `protocol`."""
