@@ -24,8 +24,7 @@ from gcs.station import Station, StationConfig, StationError
 from gcs.station.messages import acknowledged, order_messages
 from gcs.station.observer import EventKind, NullObserver
 from gcs.station.swarm import REFUSED_NOT_FINITE, REFUSED_UNKNOWN, Swarm
-from protocol.link import Link
-from protocol.mavlink import GCS_COMPID, GCS_SYSID, StateFlag, dialect
+from protocol.mavlink import StateFlag, dialect
 from protocol.messages import heartbeat, position_target
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
@@ -170,22 +169,16 @@ def fleet_fixture() -> Iterator:
         link.close()
 
 
-@pytest.fixture(name="station_link")
-def station_link_fixture() -> Iterator[Link]:
-    with Link("udpin:127.0.0.1:0", source_system=GCS_SYSID, source_component=GCS_COMPID) as link:
-        yield link
-
-
-def test_lockstep_in_one_process_ends_where_the_batch_simulator_ends(fleet, station_link):
+def test_lockstep_in_one_process_ends_where_the_batch_simulator_ends(fleet, hub):
     n, seed, rule = 5, 4, RuleParams(sigma=1.5, u_max=4.5)
     start = random_start(n, seed)
     configs = [
         VehicleConfig(k + 1, tuple(start[k]), seed=seed, rule=rule, lockstep=True) for k in range(n)
     ]
-    vehicles = fleet(configs, station_link.port)
+    vehicles = fleet(configs, hub.port)
     scenario = dataclasses.replace(PAPER, vehicles=n)
     config = StationConfig(n, sim=SimParams(rule), lockstep=True, wait_s=30.0)
-    results = Station(station_link, config).run(scenario)
+    results = Station(hub, config).run(scenario)
     runs = simulate_scenario(start, scenario, SimParams(rule), seed)
     assert [r.report.name for r in results] == [run.report.name for run in runs]
     assert [r.report.slots for r in results] == [run.report.slots for run in runs]
@@ -194,14 +187,14 @@ def test_lockstep_in_one_process_ends_where_the_batch_simulator_ends(fleet, stat
     assert np.abs(final - runs[-1].trajectory[-1]).max() <= 1e-9
 
 
-def test_in_real_time_the_station_flies_a_line_and_the_vehicles_reach_it(fleet, station_link):
+def test_in_real_time_the_station_flies_a_line_and_the_vehicles_reach_it(fleet, hub):
     n = 4
     start = random_start(n, 2)
     configs = [VehicleConfig(k + 1, tuple(start[k]), slot_rate=20.0) for k in range(n)]
-    vehicles = fleet(configs, station_link.port)
+    vehicles = fleet(configs, hub.port)
     scenario = Scenario("line", n, 4000.0, (Step("line", Mode.CENTER),))
     config = StationConfig(n, slot_rate=20.0, wait_s=30.0)
-    station = Station(station_link, config)
+    station = Station(hub, config)
     (result,) = station.run(scenario)
     assert result.report.reached and result.report.collisions == 0
     reported = station.swarm.positions(station.sysids)
@@ -221,15 +214,15 @@ class SilenceOnTakeOff(NullObserver):
             self.running.clear()
 
 
-def test_a_vehicle_lost_in_flight_ends_the_run(fleet, station_link):
+def test_a_vehicle_lost_in_flight_ends_the_run(fleet, hub):
     n, doomed = 3, threading.Event()
     doomed.set()
     start = random_start(n, 5)
     configs = [VehicleConfig(k + 1, tuple(start[k]), slot_rate=20.0) for k in range(n)]
-    fleet(configs[:2], station_link.port)
-    fleet(configs[2:], station_link.port, running=doomed)
+    fleet(configs[:2], hub.port)
+    fleet(configs[2:], hub.port, running=doomed)
     config = StationConfig(n, slot_rate=20.0, lost_after_s=0.5, wait_s=30.0)
-    station = Station(station_link, config, SilenceOnTakeOff(doomed))
+    station = Station(hub, config, SilenceOnTakeOff(doomed))
     scenario = Scenario("circle", n, 5000.0, (Step("circle", Mode.CENTER),))
     with pytest.raises(StationError, match="vehicle 3 lost"):
         station.run(scenario)
