@@ -44,12 +44,12 @@ class Plan:
 
 
 def approach_threshold(formation: Formation) -> float:
-    """Default d0 (eq 66): the formation's radius, the largest slot distance from its center."""
+    """Default d0 (eq 67): the formation's radius, the largest slot distance from its center."""
     return float(np.linalg.norm(formation.slots, axis=1).max())
 
 
 def approach(positions: np.ndarray, center: np.ndarray, d0: float) -> Phase | None:
-    """The approach phase (eq 65-67): move together toward center until within d0, or None."""
+    """The approach phase (eq 66, 67): move together toward center until within d0, or None."""
     offset = center - positions.mean(axis=0)
     distance = float(np.linalg.norm(offset))
     if distance <= d0:

@@ -110,7 +110,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--mode", choices=MODES, default=Mode.CENTER, help="with --formation")
     parser.add_argument("--center", type=point, metavar="X,Y", help="with --formation")
     parser.add_argument("--leader", type=int, metavar="I", help="with --formation: robot index")
-    parser.add_argument("--d0", type=float, help="with --formation: approach threshold (eq 66)")
+    parser.add_argument("--d0", type=float, help="with --formation: approach threshold (eq 67)")
     parser.add_argument("--area", type=float, default=paper.AREA, metavar="S")
     parser.add_argument(
         "--wait", type=float, metavar="S", help="give up if the vehicles are not ready by then"

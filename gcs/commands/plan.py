@@ -13,7 +13,7 @@ from gcs.tables import format_table
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("plan", help="compute the arrangement for a formation")
     add_formation_options(parser)
-    parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 66)")
+    parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 67)")
     parser.add_argument("--json", action="store_true", help="print the plan as JSON")
     parser.add_argument("--plot", metavar="PNG", help="draw start points, slots and assignment")
     return parser

@@ -19,7 +19,7 @@ from gcs.tables import format_table
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("simulate", help="simulate one conversion in-process")
     add_formation_options(parser)
-    parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 66)")
+    parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 67)")
     add_sim_options(parser)
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
     parser.add_argument("--plot", metavar="PNG", help="draw trajectories, slots and goals")
