@@ -1,24 +1,37 @@
 """Arrangement speed: leader mode over all candidates (ours vs the paper's n solves), center mode.
 
-Instances keep the paper's density: n vehicles uniform in a square of side 300*sqrt(n/15),
-formation area 28800*n/15 (the paper's 15 vehicles, 300 x 300 start, S = 28800).
-Run: python benchmarks/assignment.py [--seed K]
+Instances keep the paper's density (vehicle_sim.paper): n vehicles uniform in a square of side
+paper.start_side_for(n), formation area paper.area_for(n).
+Run: python benchmarks/assignment.py [--seed K] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass
 
 import numpy as np
+from quick import parse_args
 
 from gcs import formations
 from gcs.assignment import assign_center, assign_leader
 from gcs.tables import format_table
+from vehicle_sim import paper
 
-SIZES = (15, 100, 500, 1000, 2000)
-PAPER_METHOD_LIMIT = 500
-LEADER_LIMIT = 1000
+
+@dataclass(frozen=True)
+class Sizes:
+    """The swarm sizes, and the largest n the paper's method and leader mode are run at."""
+
+    ns: tuple[int, ...]
+    paper_method_limit: int
+    leader_limit: int
+
+
+FULL = Sizes((15, 100, 500, 1000, 2000), paper_method_limit=500, leader_limit=1000)
+QUICK = Sizes((15, 30, 60), paper_method_limit=15, leader_limit=30)
+"""Every column's case on tiny swarms: a check that the script runs, not a measurement."""
 
 
 def best_time(function, repeats: int) -> tuple[float, object]:
@@ -39,35 +52,35 @@ def papers_method(positions, formation):
     )
 
 
-def measure(n: int, seed: int) -> list:
+def measure(n: int, seed: int, sizes: Sizes) -> list:
     rng = np.random.default_rng(seed)
-    scale = np.sqrt(n / 15)
-    positions = rng.uniform(0, 300 * scale, (n, 2))
-    formation = formations.square(n, 28800 * n / 15)
+    positions = rng.uniform(0, paper.start_side_for(n), (n, 2))
+    formation = formations.square(n, paper.area_for(n))
     repeats = 5 if n <= 100 else 1
     center_s, _ = best_time(lambda: assign_center(positions, formation), repeats)
-    if n > LEADER_LIMIT:
+    if n > sizes.leader_limit:
         return [n, "-", "-", "-", center_s]
     ours_s, ours = best_time(lambda: assign_leader(positions, formation), repeats)
-    if n > PAPER_METHOD_LIMIT:
+    if n > sizes.paper_method_limit:
         return [n, ours_s, "skipped", "-", center_s]
-    paper_s, paper = best_time(lambda: papers_method(positions, formation), 1)
-    assert abs(paper.cost - ours.cost) <= 1e-9 * paper.cost, "methods disagree"
+    paper_s, theirs = best_time(lambda: papers_method(positions, formation), 1)
+    assert abs(theirs.cost - ours.cost) <= 1e-9 * theirs.cost, "methods disagree"
     return [n, ours_s, paper_s, paper_s / ours_s, center_s]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    args = parse_args(parser, {"sizes": FULL}, {"sizes": QUICK})
+    sizes = args.sizes
     rows = []
-    for n in SIZES:
+    for n in sizes.ns:
         print(f"n = {n} ...", flush=True)
-        rows.append(measure(n, args.seed))
+        rows.append(measure(n, args.seed, sizes))
     headers = ["n", "leader ours (s)", "leader paper (s)", "ratio", "center (s)"]
     print(format_table(headers, rows))
-    print(f"paper's method skipped above n = {PAPER_METHOD_LIMIT} (n separate solves);")
-    print(f"leader mode not run above n = {LEADER_LIMIT}.")
+    print(f"paper's method skipped above n = {sizes.paper_method_limit} (n separate solves);")
+    print(f"leader mode not run above n = {sizes.leader_limit}.")
 
 
 if __name__ == "__main__":

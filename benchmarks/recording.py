@@ -8,7 +8,7 @@
 3. Reading a recording back (read_recording, and the mcap package's reader for comparison).
 
 Goals: recording costs under 20% of the loop's frame rate; reading >= 100k frames/s.
-Run: python benchmarks/recording.py [--rounds N] [--batch B] [--frames N]
+Run: python benchmarks/recording.py [--rounds N] [--batch B] [--frames N] [--quick]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from mcap.reader import make_reader
+from quick import parse_args
 
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder
@@ -29,6 +30,8 @@ from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 
 VEHICLES = 100
+FULL = {"rounds": 60, "batch": 500, "frames": 100_000}
+QUICK = {"rounds": 2, "batch": 100, "frames": 2000}
 
 
 def state_frames(count: int) -> list[bytes]:
@@ -111,12 +114,21 @@ def raw_by_mcap(path: Path) -> int:
         return sum(len(parse_entries(message.data, peers)) for _, _, message in messages)
 
 
-def main() -> None:
+def arguments() -> argparse.Namespace:
+    """The command line (benchmarks/quick.py: --quick)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=60, help="rounds of each kind")
-    parser.add_argument("--batch", type=int, default=500, help="datagrams per round")
-    parser.add_argument("--frames", type=int, default=100_000, help="frames for 2. and 3.")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--rounds", type=int, help=f"rounds of each kind (default {FULL['rounds']})"
+    )
+    parser.add_argument("--batch", type=int, help=f"datagrams per round (default {FULL['batch']})")
+    parser.add_argument(
+        "--frames", type=int, help=f"frames for 2. and 3. (default {FULL['frames']})"
+    )
+    return parse_args(parser, FULL, QUICK)
+
+
+def main() -> None:
+    args = arguments()
     with tempfile.TemporaryDirectory() as directory:
         folder = Path(directory)
         recorder = Recorder(folder / "loop.mcap", command_line=["benchmark"])

@@ -1,9 +1,10 @@
 """Safety of the follower rule, measured: random trials at the paper's defaults.
 
-Square with a leader and circle with a center, 15 vehicles from random starts (300 x 300),
-R = 300, b = 7, S = 28800, sigma = 1, bearing noise 0.05. Prints collisions, the minimum
-separation, the reached fraction and the practical / estimated cost ratio per case.
-Run: python benchmarks/safety.py [--trials 1000] [--workers 2]
+Square with a leader and circle with a center, the paper's vehicles, start square and area S
+(vehicle_sim.paper) from random starts, R = 300, b = 7, sigma = 1, bearing noise 0.05. Prints
+collisions, the minimum separation, the reached fraction and the practical / estimated cost ratio
+per case.
+Run: python benchmarks/safety.py [--trials 1000] [--workers 2] [--quick]
 """
 
 from __future__ import annotations
@@ -12,31 +13,45 @@ import argparse
 import time
 
 import numpy as np
+from quick import parse_args
 
 from gcs import formations
 from gcs.batch_simulator import simulate_conversion
 from gcs.experiments.running import TrialRunner
+from gcs.modes import Mode
 from gcs.report import SimParams
 from gcs.tables import format_table
-from vehicle_sim.paper import random_start
+from vehicle_sim import paper
 
-CASES = {"square (leader)": ("square", "leader"), "circle (center)": ("circle", "center")}
+CASES = {
+    "square (leader)": ("square", Mode.LEADER),
+    "circle (center)": ("circle", Mode.CENTER),
+}
+FULL = {"trials": 1000}
+QUICK = {"trials": 3}
 
 
 def trial(task: tuple[str, int]) -> tuple:
     case, seed = task
     shape, mode = CASES[case]
-    formation = formations.make(shape, 15, 28800.0)
-    (run,) = simulate_conversion(random_start(15, seed), formation, mode, seed=seed)
+    formation = formations.make(shape, paper.VEHICLES, paper.AREA)
+    (run,) = simulate_conversion(
+        paper.random_start(paper.VEHICLES, seed), formation, mode, seed=seed
+    )
     r = run.report
     return r.collisions, r.min_separation, r.reached, r.practical_cost / r.estimated_cost, r.slots
 
 
-def main() -> None:
+def arguments() -> argparse.Namespace:
+    """The command line (benchmarks/quick.py: --quick)."""
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--trials", type=int, default=1000)
+    parser.add_argument("--trials", type=int, help=f"per case (default {FULL['trials']})")
     parser.add_argument("--workers", type=int, default=2)
-    args = parser.parse_args()
+    return parse_args(parser, FULL, QUICK)
+
+
+def main() -> None:
+    args = arguments()
     rows = []
     started = time.perf_counter()
     with TrialRunner(args.workers) as runner:

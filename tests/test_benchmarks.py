@@ -1,0 +1,59 @@
+"""Every benchmark script runs at --quick settings and prints its table (not its numbers)."""
+
+from __future__ import annotations
+
+import itertools
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+TIMEOUT_S = 120.0
+"""Generous: the scripts start Python processes on two loaded cores."""
+
+COLUMNS = {
+    "assignment": ["n", "leader ours (s)", "leader paper (s)", "center (s)"],
+    "link": ["vehicles", "rx frames/s", "lost (seq gaps)", "reached", "RSS max MB"],
+    "recording": ["measure", "value"],
+    "safety": ["case", "collisions", "min separation", "reached"],
+    "simulator": ["vehicles", "slots/s"],
+}
+"""Columns each table must have (not all it has)."""
+
+
+def table(output: str) -> tuple[list[str], list[str]]:
+    """The columns of the first table printed (the line above a rule of dashes) and its rows."""
+    lines = output.splitlines()
+    rule = next(i for i, line in enumerate(lines) if i > 0 and re.fullmatch(r"-+( +-+)*", line))
+    width = len(lines[rule])  # every row is padded to the rule's width
+    rows = list(itertools.takewhile(lambda line: len(line) == width, lines[rule + 1 :]))
+    return re.split(r"\s{2,}", lines[rule - 1].strip()), rows
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "assignment",
+        pytest.param("link", marks=pytest.mark.process),
+        "recording",
+        "safety",
+        "simulator",
+    ],
+)
+def test_benchmark_runs_quick(name):
+    """`python benchmarks/NAME.py --quick` from the repository root: exit 0, the table's columns
+    and at least one row."""
+    done = subprocess.run(
+        [sys.executable, f"benchmarks/{name}.py", "--quick"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+    )
+    assert done.returncode == 0, done.stderr
+    columns, rows = table(done.stdout)
+    assert set(COLUMNS[name]) <= set(columns), columns
+    assert rows, done.stdout
