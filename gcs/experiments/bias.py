@@ -324,16 +324,17 @@ def summary(result: Bias) -> str:
         else "the project's default stop rule (a robot keeps sensing and steps back in when a "
         "later estimate puts it outside the innermost ring)"
     )
+    robots = f"{paper.VEHICLES} robots form the circle (S = {paper.AREA:g})"
     return f"""# Formation bias (paper Fig 12)
 
-{result.trials} trials per point (seed {result.seed}): {paper.VEHICLES} robots form the circle
-(S = {paper.AREA:g}) around the system center from a random start; R = 200, bearing noise 0.05,
-l0 = 120 for the bounds; the simulator's other settings at their defaults (U_max 5, 32 sectors,
-safety 5 m); stop rule: {rule}. The bias is eq 14 (`formation_bias`) when the formation counts
-as reached (every robot in its innermost ring for 3 slots), or after {MAX_SLOTS} slots if that
-never happens ("reached" counts the trials where it did). theorem1 is eq 24 as published,
-corrected the errata-corrected bound (docs/bounds.md); "below" means the bound is below the mean
-measured bias.
+{result.trials} trials per point (seed {result.seed}): {robots}
+around the system center from a random start; R = 200, bearing noise 0.05, l0 = 120 for the
+bounds; the simulator's other settings at their defaults (U_max 5, 32 sectors, safety 5 m);
+stop rule: {rule}. The
+bias is eq 14 (`formation_bias`) when the formation counts as reached (every robot in its
+innermost ring for 3 slots), or after {MAX_SLOTS} slots if that never happens ("reached" counts
+the trials where it did). theorem1 is eq 24 as published, corrected the errata-corrected bound
+(docs/bounds.md); "below" means the bound is below the mean measured bias.
 
 The fit is linear least squares over all trials, bias = a + c x, in the scale the swept
 parameter acts through: x = sigma/sqrt(n), the standard deviation of the averaged range, for

@@ -196,14 +196,15 @@ def summary(result: CostComparison) -> str:
         [str, str, str, str, str, number, number, str, str],
     )
     figures = "\n".join(f"- `{name}` ({case})" for case, name in FIGURES.items())
+    robots = paper.VEHICLES
     return f"""# Cost comparison (paper Fig 10, 11)
 
-{n} trials (seed {result.seed}), {paper.VEHICLES} robots from a random start each, flown with
-the paper's illustration settings (R = 300, b = 7, sigma = 1). Cases: the square with a leader
-(Hungarian: the best leader and arrangement, eq 4 and 6; fixed and random: the robot given the
-leading slot leads) and the circle around the centroid (eq 5 and 7). Fixed: robot i takes slot
-i; random: a seeded random permutation per trial. Costs are sums of squared metres; the standard
-deviation is the sample one.
+{n} trials (seed {result.seed}), {robots} robots from a random start each, flown with the paper's
+illustration settings (R = 300, b = 7, sigma = 1). Cases: the square with a leader (Hungarian:
+the best leader and arrangement, eq 4 and 6; fixed and random: the robot given the leading slot
+leads) and the circle around the centroid (eq 5 and 7). Fixed: robot i takes slot i; random: a
+seeded random permutation per trial. Costs are sums of squared metres; the standard deviation is
+the sample one.
 
 ## Cost per strategy
 

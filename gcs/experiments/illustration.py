@@ -179,12 +179,12 @@ def summary(result: Illustration) -> str:
         [str, str, cost, cost, number, str, str, number, yes_no],
     )
     figures = "\n".join(f"- `{name}`" for name in figure_files(result))
+    start = f"{paper.VEHICLES} robots from `random_start({paper.VEHICLES}, {result.seed})`"
     return f"""# Illustration (paper Fig 6-9)
 
-The paper's scenario ({paper.VEHICLES} robots from `random_start({paper.VEHICLES},
-{result.seed})`, S = {paper.AREA:g}, R = 300, b = 7, sigma = 1): square with a leader, then
-circle, triangle (system's center, Theorem 2), then circle around the far center (-100, 0).
-Costs are sums of squared metres.
+The paper's scenario ({start}, S = {paper.AREA:g}, R = 300,
+b = 7, sigma = 1): square with a leader, then circle, triangle (system's center, Theorem 2),
+then circle around the far center (-100, 0). Costs are sums of squared metres.
 
 - estimated, practical: summed over the conversion's phases; a phase's estimate is eq 2 or 3
   (an approach phase: n |translation|^2), its practical cost the sum over robots of the squared
