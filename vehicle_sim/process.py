@@ -64,7 +64,11 @@ def serve(
             link.broadcast(vehicle.telemetry(now))
         if not config.lockstep and slot.due(now, vehicle.slot_period):
             link.broadcast(vehicle.decide(now))
-        deadlines = [beat.next, telemetry.next] + ([] if config.lockstep else [slot.next])
+        deadlines = [beat.next]
+        if vehicle.telemetry_period is not None:
+            deadlines.append(telemetry.next)
+        if not config.lockstep:
+            deadlines.append(slot.next)
         wait = min(max(min(deadlines) - clock(), 0.0), MAX_WAIT_S)
         for received in link.poll(wait):
             for reply in vehicle.receive(received.msg, clock()):

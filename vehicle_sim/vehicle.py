@@ -37,6 +37,10 @@ FRESH_SLOTS = 3
 """Real time: a relayed state older than this many slot periods no longer counts as fresh."""
 MIN_TELEMETRY_INTERVAL_US = 10_000
 """SET_MESSAGE_INTERVAL below 10 ms (above 100 Hz) is refused."""
+MAX_TELEMETRY_INTERVAL_US = 2**31 - 1
+"""MESSAGE_INTERVAL.interval_us is an int32: a longer interval could not be reported."""
+MESSAGE_IDS = range(2**16)
+"""MESSAGE_INTERVAL.message_id is a uint16."""
 FIRMWARE_VERSION = (0, 1, 0)
 ACCEPTED = dialect.MAV_RESULT_ACCEPTED
 DENIED = dialect.MAV_RESULT_DENIED
@@ -331,7 +335,7 @@ class Vehicle:
             self.telemetry_period = None
         elif interval_us == 0:
             self.telemetry_period = 1.0 / self.config.telemetry_rate
-        elif interval_us >= MIN_TELEMETRY_INTERVAL_US:
+        elif MIN_TELEMETRY_INTERVAL_US <= interval_us <= MAX_TELEMETRY_INTERVAL_US:
             self.telemetry_period = interval_us / 1e6
         else:
             return self._deny(f"interval {interval_us} us")
@@ -346,6 +350,8 @@ class Vehicle:
             dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.telemetry_period,
         }
         msgid = int(msg.param1)
+        if msgid not in MESSAGE_IDS:
+            return self._deny(f"message id {msgid}")
         period = periods.get(msgid, 0.0)
         interval = -1 if period is None else round(period * 1e6)
         return ACCEPTED, [dialect.MAVLink_message_interval_message(msgid, interval)]
