@@ -32,17 +32,18 @@ def summary(gcs) -> dict:
 
 
 def test_it_finds_vehicles_arms_them_and_notices_when_one_falls_silent(spawn):
-    gcs = spawn(*gcs_args("--vehicles=2", "--formation=line", "--lost-after=2"))
+    fast = "--slot-rate=20"
+    gcs = spawn(*gcs_args("--vehicles=2", "--formation=line", "--lost-after=2", fast))
     port = gcs_port(gcs)
-    first = spawn(*vehicle_args(1, port))
+    first = spawn(*vehicle_args(1, port, fast))
     found = gcs.event("vehicle_found", sysid=1)
     assert found["address"][0] == "127.0.0.1"
     first.process.kill()
     lost = gcs.event("vehicle_lost", sysid=1)
     assert lost["silent_s"] >= 2.0
-    again = spawn(*vehicle_args(1, port))
+    again = spawn(*vehicle_args(1, port, fast))
     gcs.event("vehicle_found", sysid=1, nth=2)
-    second = spawn(*vehicle_args(2, port))
+    second = spawn(*vehicle_args(2, port, fast))
     gcs.event("vehicle_found", sysid=2)
     gcs.event("phase_finished")
     assert gcs.wait() == 0
@@ -142,13 +143,13 @@ def test_signed_gcs_and_vehicles_fly_and_unsigned_vehicles_are_never_found(spawn
 
     # The unsigned vehicle is played by the test: a vehicle process could start after the GCS
     # has given up, and the GCS would then have dropped nothing.
-    lonely = spawn(*gcs_args("--vehicles=2", "--formation=line", "--wait=3", signing))
+    lonely = spawn(*gcs_args("--vehicles=2", "--formation=line", "--wait=1", signing))
     with Link(f"udpout:127.0.0.1:{gcs_port(lonely)}", source_system=1, source_component=1) as own:
         while lonely.process.poll() is None:
             own.send(heartbeat(dialect.MAV_TYPE_QUADROTOR))
             own.poll(0.1)
     assert lonely.wait() == 1
-    assert any("0 of 2 vehicles ready after 3 s" in line for line in lonely.stderr.lines)
+    assert any("0 of 2 vehicles ready after 1 s" in line for line in lonely.stderr.lines)
     assert summary(lonely)["dropped"]["unsigned"] > 0
     assert not [line for line in lonely.stderr.lines if '"vehicle_found"' in line]
 
