@@ -14,7 +14,7 @@ class EventLines(NullObserver):
     def __init__(self, stream: TextIO) -> None:
         self._stream = stream
 
-    def event(self, time_s: float, kind: str, data: dict) -> None:
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         print(json.dumps({"time_s": time_s, "event": kind} | data), file=self._stream, flush=True)
 
 
@@ -27,12 +27,12 @@ class ProgressLines(NullObserver):
         self._prefix = prefix
         self._found: set[int] = set()
 
-    def event(self, time_s: float, kind: str, data: dict) -> None:
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         line = self._line(kind, data)
         if line:
             print(f"{self._prefix}: {line}", file=self._stream, flush=True)
 
-    def _line(self, kind: str, data: dict) -> str | None:
+    def _line(self, kind: EventKind, data: dict) -> str | None:
         if kind == EventKind.VEHICLE_FOUND:
             self._found.add(data["sysid"])
             return f"vehicle {data['sysid']} found ({len(self._found)} so far)"

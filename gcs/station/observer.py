@@ -61,7 +61,7 @@ class NullObserver:
     def frame(self, direction, time_s, peer, raw, msg) -> None:
         pass
 
-    def event(self, time_s: float, kind: str, data: dict) -> None:
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         pass
 
     def scene(self, time_s, positions, goals, slots, references) -> None:
@@ -81,7 +81,7 @@ class Observers:
         for observer in self._observers:
             observer.frame(direction, time_s, peer, raw, msg)
 
-    def event(self, time_s: float, kind: str, data: dict) -> None:
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         for observer in self._observers:
             observer.event(time_s, kind, data)
 
