@@ -8,8 +8,9 @@ from hypothesis import strategies as st
 from gcs import formations
 from gcs.assignment import assign_center, assign_fixed, assign_leader, assign_random
 from protocol.errors import FormationError
+from vehicle_sim import paper
 
-AREA = 28800.0
+AREA = paper.AREA
 
 
 def brute_center(positions, formation, center):
@@ -114,8 +115,8 @@ def test_eight_robots_against_enumeration(seed):
 def test_every_leader_pass_equals_the_papers_per_candidate_method():
     rng = np.random.default_rng(7)
     for n in (15, 60, 150):
-        formation = formations.square(n, AREA * n / 15)
-        positions = rng.uniform(0, 300 * np.sqrt(n / 15), (n, 2))
+        formation = formations.square(n, paper.area_for(n))
+        positions = rng.uniform(0, paper.start_side_for(n), (n, 2))
         per_candidate = min(assign_leader(positions, formation, leader=i).cost for i in range(n))
         assert assign_leader(positions, formation).cost == pytest.approx(per_candidate, rel=1e-9)
 
@@ -140,10 +141,10 @@ def test_center_permutation_does_not_depend_on_the_center():
 
 def test_hungarian_beats_the_baselines_on_average():
     rng = np.random.default_rng(11)
-    formation = formations.square(15, AREA)
+    formation = formations.square(paper.VEHICLES, AREA)
     gains = []
     for trial in range(50):
-        positions = rng.uniform(0, 300, (15, 2))
+        positions = rng.uniform(0, paper.START_SIDE, (paper.VEHICLES, 2))
         best = assign_leader(positions, formation).cost
         fixed = assign_fixed(positions, formation, "leader").cost
         shuffled = assign_random(positions, formation, seed=trial, mode="leader").cost

@@ -10,17 +10,17 @@ from gcs.batch_simulator import simulate_conversion, simulate_scenario
 from gcs.report import SimParams
 from gcs.scenario import PAPER
 from protocol.errors import FormationError
-from vehicle_sim.paper import random_start
+from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 
-AREA = 28800.0
-SQUARE, CIRCLE = formations.square(15, AREA), formations.circle(15, AREA)
+AREA, N = paper.AREA, paper.VEHICLES
+SQUARE, CIRCLE = formations.square(N, AREA), formations.circle(N, AREA)
 
 
 @pytest.mark.parametrize(("formation", "mode"), [(SQUARE, "leader"), (CIRCLE, "center")])
 def test_trials_reach_the_formation_without_collisions(formation, mode):
     for seed in range(15):
-        (run,) = simulate_conversion(random_start(15, seed), formation, mode, seed=seed)
+        (run,) = simulate_conversion(paper.random_start(N, seed), formation, mode, seed=seed)
         report = run.report
         assert report.reached, (seed, report)
         assert report.collisions == 0, (seed, report)
@@ -31,7 +31,7 @@ def test_trials_reach_the_formation_without_collisions(formation, mode):
 
 
 def test_the_reached_formation_is_the_planned_one():
-    start = random_start(15, 3)
+    start = paper.random_start(N, 3)
     (run,) = simulate_conversion(start, CIRCLE, "center", seed=3)
     final = run.trajectory[-1]
     centre = run.phase.arrangement.center
@@ -40,7 +40,7 @@ def test_the_reached_formation_is_the_planned_one():
 
 
 def test_leader_mode_followers_keep_the_offset_to_their_reference():
-    start = random_start(15, 5)
+    start = paper.random_start(N, 5)
     (run,) = simulate_conversion(start, SQUARE, "leader", seed=5)
     final = run.trajectory[-1]
     leader = run.phase.arrangement.leader
@@ -54,13 +54,13 @@ def test_leader_mode_followers_keep_the_offset_to_their_reference():
 
 def test_speed_never_exceeds_u_max():
     params = SimParams(RuleParams(u_max=3.0))
-    (run,) = simulate_conversion(random_start(15, 1), CIRCLE, "center", params=params, seed=1)
+    (run,) = simulate_conversion(paper.random_start(N, 1), CIRCLE, "center", params=params, seed=1)
     steps = np.linalg.norm(np.diff(run.trajectory, axis=0), axis=-1)
     assert steps.max() <= 3.0 + 1e-9
 
 
 def test_same_seed_same_run_and_another_seed_another():
-    start = random_start(15, 2)
+    start = paper.random_start(N, 2)
     a = simulate_conversion(start, SQUARE, "leader", seed=2)[0]
     b = simulate_conversion(start, SQUARE, "leader", seed=2)[0]
     c = simulate_conversion(start, SQUARE, "leader", seed=3)[0]
@@ -70,7 +70,7 @@ def test_same_seed_same_run_and_another_seed_another():
 
 
 def test_far_center_approaches_then_forms():
-    start = random_start(15, 4)
+    start = paper.random_start(N, 4)
     runs = simulate_conversion(start, CIRCLE, "center", center=np.array([-900.0, 0.0]), seed=4)
     assert [run.phase.kind for run in runs] == ["approach", "center"]
     assert all(run.report.reached and run.report.collisions == 0 for run in runs)
@@ -81,13 +81,13 @@ def test_far_center_approaches_then_forms():
 
 
 def test_leader_then_center_refines_the_formation():
-    runs = simulate_conversion(random_start(15, 6), SQUARE, "leader-center", seed=6)
+    runs = simulate_conversion(paper.random_start(N, 6), SQUARE, "leader-center", seed=6)
     assert [run.phase.kind for run in runs] == ["leader", "center"]
     assert all(run.report.reached for run in runs)
 
 
 def test_the_paper_scenario_runs_every_conversion():
-    runs = simulate_scenario(random_start(15, 0), PAPER, seed=0)
+    runs = simulate_scenario(paper.random_start(N, 0), PAPER, seed=0)
     names = [run.phase.name for run in runs]
     assert names == [
         "square (leader)",
@@ -104,7 +104,7 @@ def test_the_paper_scenario_runs_every_conversion():
 
 def test_a_slot_limit_ends_an_unreached_phase():
     params = SimParams(max_slots=5)
-    (run,) = simulate_conversion(random_start(15, 0), CIRCLE, "center", params=params)
+    (run,) = simulate_conversion(paper.random_start(N, 0), CIRCLE, "center", params=params)
     assert not run.report.reached and run.report.slots == 5
 
 
