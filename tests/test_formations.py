@@ -6,8 +6,9 @@ import pytest
 
 from gcs import formations
 from protocol.errors import FormationError
+from vehicle_sim import paper
 
-AREA = 28800.0
+AREA = paper.AREA
 MINIMUM = {"square": 4, "triangle": 3, "circle": 2, "line": 2, "grid": 2}
 
 

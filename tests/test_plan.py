@@ -5,8 +5,9 @@ from gcs import formations
 from gcs.assignment import assign_center, assign_leader
 from gcs.plan import approach_threshold, plan_conversion
 from protocol.errors import FormationError
+from vehicle_sim import paper
 
-AREA = 28800.0
+AREA = paper.AREA
 
 
 @pytest.fixture
