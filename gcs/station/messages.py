@@ -1,5 +1,5 @@
-"""From a scenario to the messages of each phase: which phases, planned when, and the orders
-as MAVLink (FORMATION_FOLLOW in leader mode, standard position setpoints otherwise)."""
+"""The messages the station sends for a phase's orders (FORMATION_FOLLOW in leader mode,
+standard position setpoints otherwise), and whether a vehicle pursues the one it was sent."""
 
 from __future__ import annotations
 
