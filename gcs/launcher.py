@@ -1,5 +1,7 @@
 """The launcher: a ground station in this process and N vehicles, all on 127.0.0.1, spread over
-a few vehicle processes (`formation vehicles`, several vehicles each; `spread`).
+a few vehicle processes (`formation vehicles`, several vehicles each; `spread`). The last K
+system ids may be plain autopilots (`formation vehicles --plain`, whose rule the station hosts),
+in processes of their own kind (`by_kind`); every vehicle shares the station's origin.
 
 The station listens on an ephemeral port; vehicle i + 1 starts at point i of the seeded random
 start at the paper's density (`vehicle_sim.paper.random_start`), in the arena scaled to the
@@ -47,7 +49,9 @@ class LaunchConfig:
     """station: the GCS's configuration (its `vehicles` is how many to start); seed: start
     positions and noise; telemetry_rate: each vehicle's LOCAL_POSITION_NED rate; impairment: of
     the station's link, which every datagram to or from a vehicle crosses (a relayed state
-    twice); per_process: vehicles per process (None: sized for the machine, `spread`)."""
+    twice); per_process: vehicles per process (None: sized for the machine, `spread`); plain:
+    how many vehicles, the highest system ids, are plain autopilots of this autopilot (None:
+    px4) at this max_speed (None: U_max x slot rate, what the hosted rule needs)."""
 
     station: StationConfig
     seed: int = 0
@@ -55,9 +59,33 @@ class LaunchConfig:
     signing_key: bytes | None = None
     impairment: Impairment | None = None
     per_process: int | None = None
+    plain: int = 0
+    autopilot: str | None = None
+    max_speed: float | None = None
 
     def __post_init__(self) -> None:
-        spread(self.station.vehicles, self.per_process)  # FormationError if it cannot
+        n = self.station.vehicles
+        spread(n, self.per_process)  # FormationError if it cannot
+        if not 0 <= self.plain <= n:
+            raise FormationError(
+                f"--plain must be between 0 and the {n} vehicles, got {self.plain}"
+            )
+        if not self.plain and (self.autopilot, self.max_speed) != (None, None):
+            raise FormationError("--autopilot and --max-speed are for plain vehicles (--plain K)")
+        if self.max_speed is not None and not (
+            math.isfinite(self.max_speed) and self.max_speed > 0
+        ):
+            raise FormationError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
+        if 0 < self.plain < n and self.signing_key is not None:
+            raise FormationError(
+                "--signing-key with a mixed swarm: the station relays hosted vehicles' states "
+                "unsigned, so the others would drop them"
+            )
+
+    @property
+    def first_plain(self) -> int:
+        """The system id of the first plain vehicle (past the last one when there are none)."""
+        return self.station.vehicles - self.plain + 1
 
 
 def spread(n: int, per_process: int | None = None, cpus: int | None = None) -> list[range]:
@@ -77,12 +105,21 @@ def spread(n: int, per_process: int | None = None, cpus: int | None = None) -> l
     return [range(first, end) for first, end in pairwise(cuts)]
 
 
+def by_kind(groups: Sequence[range], first_plain: int) -> list[range]:
+    """The groups of system ids cut where the plain vehicles' begin: a process runs one kind."""
+    cut = []
+    for group in groups:
+        middle = min(max(first_plain, group.start), group.stop)
+        cut += [part for part in (range(group.start, middle), range(middle, group.stop)) if part]
+    return cut
+
+
 def vehicles_command(
     sysids: range, port: int, starts: Sequence[Sequence[float]], config: LaunchConfig
 ) -> list:
     """The command line of the vehicle process of `sysids`, which start at `starts` and talk to
     the station on 127.0.0.1:port."""
-    station = config.station
+    station, origin = config.station, config.station.origin
     command = [
         sys.executable, "-m", "gcs.cli", "vehicles",
         f"--count={len(sysids)}",
@@ -93,8 +130,14 @@ def vehicles_command(
         f"--seed={config.seed}",
         f"--slot-rate={station.slot_rate!r}",
         f"--telemetry-rate={config.telemetry_rate!r}",
+        f"--origin={origin.latitude!r},{origin.longitude!r},{origin.altitude!r}",
         *rule_arguments(station.sim.rule),
     ]  # fmt: skip
+    if sysids[0] >= config.first_plain:
+        speed = config.max_speed or station.sim.rule.u_max * station.slot_rate
+        command += ["--plain", f"--max-speed={speed!r}"]
+        if config.autopilot is not None:
+            command.append(f"--autopilot={config.autopilot}")
     if station.lockstep:
         command.append("--lockstep")
     if config.signing_key is not None:
@@ -173,7 +216,7 @@ def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list
     cannot go on, LinkError when it cannot listen, FormationError when the vehicles cannot be
     spread (`spread`)."""
     n = config.station.vehicles
-    groups = spread(n, config.per_process)
+    groups = by_kind(spread(n, config.per_process), config.first_plain)
     link = Link(
         "udpin:127.0.0.1:0",
         source_system=GCS_SYSID,

@@ -1,8 +1,9 @@
 """Many vehicles in one process (`vehicle_sim.fleet`, `formation vehicles`): deciding together
 moves each vehicle as it would move alone, each vehicle is its own MAVLink system on its own
 socket, and in lockstep a fleet ends where the batch simulator ends, in a thread and as a
-process. The launcher spreads its vehicles over such processes, and reports every vehicle of
-one that dies."""
+process; a fleet of plain autopilots flies its setpoints as lone ones do. The launcher spreads
+its vehicles over such processes, one kind in each, and reports every vehicle of one that
+dies."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from test_process_lockstep import assert_same_run
 
 from gcs.batch_simulator import simulate_scenario
 from gcs.cli import main
-from gcs.launcher import MAX_PER_PROCESS, spread
+from gcs.launcher import MAX_PER_PROCESS, by_kind, spread
 from gcs.report import SimParams
 from gcs.scenario import PAPER, paper_scenario
 from gcs.station import Station, StationConfig
@@ -36,10 +37,12 @@ from protocol.impair import Impairment
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import position_target
 from vehicle_sim import vehicle as vehicle_module
+from vehicle_sim.autopilot import ARDUPILOT, PlainConfig
+from vehicle_sim.common import CommonConfig
 from vehicle_sim.fleet import IMPAIRED_WAIT_S, Fleet, serve_fleet
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
-from vehicle_sim.process import MAX_WAIT_S, open_link
+from vehicle_sim.process import MAX_WAIT_S, open_link, vehicle_of
 from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
 
 RULE = RuleParams(sigma=1.5, u_max=4.5)
@@ -174,12 +177,12 @@ class Counting(NullObserver):
 
 @contextlib.contextmanager
 def served(
-    configs: list[VehicleConfig], port: int, impairment: Impairment | None = None
-) -> Iterator[list[Vehicle]]:
-    """These vehicles as one fleet, served by one thread on loopback links to the port (with
-    this impairment), until the block ends."""
+    configs: list[CommonConfig], port: int, impairment: Impairment | None = None
+) -> Iterator[list]:
+    """These vehicles (plain for PlainConfigs) as one fleet, served by one thread on loopback
+    links to the port (with this impairment), until the block ends."""
     links = links_to(port, configs, impairment)
-    vehicles = [Vehicle(c, time.monotonic()) for c in configs]
+    vehicles = [vehicle_of(c, time.monotonic()) for c in configs]
     flying = threading.Event()
     flying.set()
     thread = threading.Thread(target=serve_fleet, args=(vehicles, links, flying.is_set))
@@ -193,7 +196,7 @@ def served(
             link.close()
 
 
-def links_to(port: int, configs: list[VehicleConfig], impairment: Impairment | None = None):
+def links_to(port: int, configs: list[CommonConfig], impairment: Impairment | None = None):
     return [open_link(c, f"udpout:127.0.0.1:{port}", impairment=impairment) for c in configs]
 
 
@@ -233,6 +236,43 @@ def test_in_real_time_a_fleet_keeps_every_vehicles_clocks(hub):
         assert all((b - a) % 256 == 1 for a, b in pairwise(seqs))  # its own, without gaps
 
 
+def test_a_fleet_of_plain_autopilots_arms_takes_guided_and_flies_to_its_setpoints(hub):
+    configs = [PlainConfig(k, (20.0 * k, 0.0), firmware=ARDUPILOT, max_speed=50.0) for k in (1, 2)]
+    guided = (dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT.setpoint_mode)
+    with served(configs, hub.port) as vehicles:
+        receive(hub, lambda g: {r.msg.get_srcSystem() for r in g} == {1, 2})
+        for sysid in (1, 2):
+            hub.send(arm_command(sysid), sysid=sysid)
+            mode = [dialect.MAV_CMD_DO_SET_MODE, 0, *guided, 0, 0, 0, 0, 0]
+            hub.send(
+                dialect.MAVLink_command_long_message(sysid, VEHICLE_COMPID, *mode), sysid=sysid
+            )
+            hub.send(position_target(sysid, 20.0 * sysid, 30.0), sysid=sysid)
+
+        def there(got: list) -> bool:
+            last = {r.msg.get_srcSystem(): r.msg for r in got if r.msg.get_type() == "HEARTBEAT"}
+            return all(v.position[1] == 30.0 for v in vehicles) and len(last) == 2
+
+        got = receive(hub, there)
+    acks = [r.msg for r in got if r.msg.get_type() == "COMMAND_ACK"]
+    assert sorted((a.get_srcSystem(), a.command, a.result) for a in acks) == sorted(
+        (k, cmd, dialect.MAV_RESULT_ACCEPTED)
+        for k in (1, 2)
+        for cmd in (ARM, dialect.MAV_CMD_DO_SET_MODE)
+    )
+    assert {
+        r.msg.get_srcSystem() for r in got if r.msg.get_type() == "POSITION_TARGET_LOCAL_NED"
+    } == {1, 2}
+    assert not [r for r in got if r.msg.get_type().startswith("FORMATION_")]
+    for sysid in (1, 2):  # each its own system: an ArduPilot, its own sequence numbers
+        frames = [r.msg for r in got if r.msg.get_srcSystem() == sysid]
+        beats = [m for m in frames if m.get_type() == "HEARTBEAT"]
+        assert {m.autopilot for m in beats} == {dialect.MAV_AUTOPILOT_ARDUPILOTMEGA}
+        seqs = [m.get_seq() for m in frames]
+        assert all((b - a) % 256 == 1 for a, b in pairwise(seqs))
+    assert [v.mode for v in vehicles] == ["GUIDED", "GUIDED"]
+
+
 def test_an_impaired_fleet_delivers_what_its_links_hold_back(hub):
     configs = [VehicleConfig(k, (20.0 * k, 0.0), slot_rate=20.0) for k in (1, 2)]
     with served(configs, hub.port, Impairment(delay_s=0.05, jitter_s=0.05, seed=1)):
@@ -270,6 +310,8 @@ def decided(got: list, sysid: int) -> list:
         (["--count=3", "--start=1,2", "--start=3,4"], "--start given 2 times for 3 vehicles"),
         (["--count=3", "--connect=udpout:127.0.0.1:9", "--connect=udpout:127.0.0.1:9"],
          "--connect given 2 times for 3 vehicles"),
+        (["--count=2", "--max-speed=30"],
+         "--autopilot and --max-speed are a plain vehicle's (--plain)"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_naming_the_problem_and_status_2(args, problem, capsys):
@@ -324,6 +366,47 @@ def test_the_launcher_spreads_at_most_per_process_vehicles_in_each():
     assert spread(10, per_process=3) == [range(1, 3), range(3, 6), range(6, 8), range(8, 11)]
     assert spread(4, per_process=1) == [range(k, k + 1) for k in range(1, 5)]
     assert spread(250, per_process=250) == [range(1, 251)]
+
+
+def test_the_launcher_runs_one_kind_of_vehicle_in_each_process():
+    groups = spread(6, cpus=2)
+    assert by_kind(groups, 5) == [range(1, 4), range(4, 5), range(5, 7)]
+    assert by_kind(groups, 4) == groups == by_kind(groups, 7) == by_kind(groups, 1)
+    assert by_kind(spread(4, per_process=1), 3) == spread(4, per_process=1)
+
+
+@pytest.mark.parametrize(
+    "args, problem",
+    [
+        (["--vehicles=6", "--plain=7"], "--plain must be between 0 and the 6 vehicles, got 7"),
+        (["--plain=-1"], "--plain must be between 0 and the 15 vehicles, got -1"),
+        (["--autopilot=px4"], "--autopilot and --max-speed are for plain vehicles (--plain K)"),
+        (["--plain=2", "--max-speed=0"], "--max-speed must be a finite m/s > 0, got 0.0"),
+        (["--plain=2", f"--signing-key={'ab' * 32}"],
+         "--signing-key with a mixed swarm: the station relays hosted vehicles' states unsigned, "
+         "so the others would drop them"),
+    ],
+)  # fmt: skip
+def test_launch_refuses_bad_plain_vehicles_and_origins_in_one_line(args, problem, capsys, tmp_path):
+    assert main(["launch", *args, f"--log={tmp_path / 'run.mcap'}"]) == 2
+    assert capsys.readouterr().err == f"formation launch: error: {problem}\n"
+    assert not (tmp_path / "run.mcap").exists()
+
+
+@pytest.mark.parametrize(
+    "origin, problem",
+    [
+        ("91,8", "latitude must be in [-90, 90], got 91.0"),
+        ("47,181,400", "longitude must be in [-180, 180], got 181.0"),
+    ],
+)
+def test_launch_refuses_an_origin_out_of_range_in_one_line(origin, problem, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:  # argparse's own error
+        main(["launch", f"--origin={origin}", f"--log={tmp_path / 'run.mcap'}"])
+    assert exit_.value.code == 2
+    [line] = capsys.readouterr().err.splitlines()
+    assert line == f"formation launch: error: argument --origin: origin {problem} (see --help)"
+    assert not (tmp_path / "run.mcap").exists()
 
 
 @pytest.mark.parametrize(

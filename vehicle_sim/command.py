@@ -12,6 +12,7 @@ import argparse
 from protocol.errors import FormationError, LinkError
 from protocol.mavlink import is_vehicle_sysid
 from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED, PlainConfig
+from vehicle_sim.common import CommonConfig
 from vehicle_sim.options import (
     add_failsafe_options,
     add_origin_option,
@@ -87,6 +88,14 @@ def plain_config(args: argparse.Namespace, sysid: int, start) -> PlainConfig:
     )
 
 
+def kind_config(args: argparse.Namespace, sysid: int, start) -> CommonConfig:
+    """A plain autopilot's configuration with --plain, else the rule's (FormationError for a
+    plain vehicle's options without --plain)."""
+    if not args.plain and (args.autopilot, args.max_speed) != (None, None):
+        raise FormationError("--autopilot and --max-speed are a plain vehicle's (--plain)")
+    return (plain_config if args.plain else vehicle_config)(args, sysid, start)
+
+
 def _common(args: argparse.Namespace, sysid: int, start) -> dict:
     """The CommonConfig fields every vehicle takes from the options."""
     return {
@@ -106,9 +115,7 @@ def run(args: argparse.Namespace) -> int:
         if args.start is None
         else args.start
     )
-    if not args.plain and (args.autopilot, args.max_speed) != (None, None):
-        raise FormationError("--autopilot and --max-speed are a plain vehicle's (--plain)")
-    config = (plain_config if args.plain else vehicle_config)(args, args.sysid, start)
+    config = kind_config(args, args.sysid, start)
     try:
         return run_vehicle(config, args.connect, args.signing_key, impairment=args.impair)
     except LinkError as exc:

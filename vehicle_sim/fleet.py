@@ -1,13 +1,14 @@
-"""Many simulated vehicles in one process: N `Vehicle`s, each on a `Link` of its own (its own UDP
-socket, system id and MAVLink sequence numbers), so that on the wire they are N vehicle
-processes, served by one loop.
+"""Many simulated vehicles in one process: N `Vehicle`s (or N plain autopilots, `PlainVehicle`s),
+each on a `Link` of its own (its own UDP socket, system id and MAVLink sequence numbers), so that
+on the wire they are N vehicle processes, served by one loop.
 
 The loop waits on every socket at once, keeps the clocks of `vehicle_sim.process.serve` (each
 vehicle's messages once a second and at its telemetry rate; in real time one slot timer for all)
 and decides the slot of every vehicle that decides with one call of the rule
 (`vehicle_sim.vehicle.decide_together`). In lockstep the vehicles ticked decide together once the
 frames that came are handled; a vehicle's frames after its tick wait for that decision, as they
-would in a process of its own.
+would in a process of its own. Plain autopilots have no rule: each flies its step on the one
+clock.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ from protocol.impair import Impairment
 from protocol.link import Link, Received
 from protocol.mavlink import HEARTBEAT_PERIOD_S, MAVLinkMessage
 from protocol.timers import Timer
-from vehicle_sim.process import MAX_WAIT_S, open_link, report_line, until_stopped
-from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
+from vehicle_sim.common import CommonConfig, CommonVehicle, Reply
+from vehicle_sim.process import MAX_WAIT_S, open_link, report_line, until_stopped, vehicle_of
+from vehicle_sim.vehicle import Vehicle, decide_together
 
 IMPAIRED_WAIT_S = 0.005
 """While an impaired link holds datagrams back, the loop polls it at least this often."""
@@ -37,7 +39,7 @@ IMPAIRED_WAIT_S = 0.005
 class Member:
     """One vehicle of the fleet on its link, with its telemetry clock."""
 
-    vehicle: Vehicle
+    vehicle: CommonVehicle
     link: Link
     telemetry: Timer
     frames: deque[Received] = field(default_factory=deque)
@@ -51,7 +53,7 @@ class Member:
 
     def handle_until_ticked(self, clock: Callable[[], float]) -> None:
         """Hand the waiting frames to the vehicle in order, up to a tick that owes a decision."""
-        while self.frames and not self.vehicle.decision_owed:
+        while self.frames and not _owes(self.vehicle):
             frame = self.frames.popleft()
             for reply in self.vehicle.handle(frame.msg, clock()):
                 self.link.send(reply, addr=frame.peer)
@@ -60,9 +62,12 @@ class Member:
 
 class Fleet:
     """The vehicles on their links and the clocks they share: once a second and, in real time,
-    the slot (FormationError unless all decide on one clock: lockstep, or the same slot rate)."""
+    the step: the slot, or a plain autopilot's control period (FormationError unless all step on
+    one clock: lockstep, or the same period)."""
 
-    def __init__(self, vehicles: Sequence[Vehicle], links: Sequence[Link], now: float) -> None:
+    def __init__(
+        self, vehicles: Sequence[CommonVehicle], links: Sequence[Link], now: float
+    ) -> None:
         periods = {v.step_period for v in vehicles}
         if len(periods) != 1:
             raise FormationError(f"a fleet keeps one clock, got slot periods {periods}")
@@ -88,9 +93,8 @@ class Fleet:
             if member.telemetry.due(now, member.vehicle.telemetry_period):
                 member.broadcast(member.vehicle.telemetry_messages(now))
         if self.slot.due(now, self.period):
-            decided = decide_together(self.vehicles, now)
-            for member, state in zip(self.members, decided, strict=True):
-                member.link.broadcast(state)
+            for member, due in zip(self.members, step_together(self.vehicles, now), strict=True):
+                member.broadcast(due)
 
     def wait(self, now: float) -> float:
         """How long the loop may wait for frames: until the next deadline, at most MAX_WAIT_S
@@ -111,7 +115,7 @@ class Fleet:
         while waiting:
             for member in waiting:
                 member.handle_until_ticked(clock)
-            owing = [m for m in waiting if m.vehicle.decision_owed]
+            owing = [m for m in waiting if _owes(m.vehicle)]
             decided = decide_together([m.vehicle for m in owing], clock())
             for member, state in zip(owing, decided, strict=True):
                 member.link.send(state, addr=member.answer_to)
@@ -126,8 +130,21 @@ class Fleet:
         return [m for m in self.members if m.link.in_flight]
 
 
+def step_together(vehicles: Sequence[CommonVehicle], now: float) -> list[Reply]:
+    """Each vehicle's step, in order: the rule's vehicles decide together (`decide_together`),
+    a plain autopilot flies toward its setpoint."""
+    if all(isinstance(v, Vehicle) for v in vehicles):
+        return [[state] for state in decide_together(vehicles, now)]
+    return [v.step(now) for v in vehicles]
+
+
+def _owes(vehicle: CommonVehicle) -> bool:
+    """A FORMATION_TICK asked it for a decision not made yet (a plain autopilot is never asked)."""
+    return isinstance(vehicle, Vehicle) and vehicle.decision_owed
+
+
 def serve_fleet(
-    vehicles: Sequence[Vehicle],
+    vehicles: Sequence[CommonVehicle],
     links: Sequence[Link],
     running: Callable[[], bool] = lambda: True,
     clock: Callable[[], float] = time.monotonic,
@@ -147,7 +164,7 @@ def serve_fleet(
 
 
 def run_fleet(
-    configs: Sequence[VehicleConfig],
+    configs: Sequence[CommonConfig],
     connects: Sequence[str],
     signing_key: bytes | None = None,
     out: TextIO = sys.stdout,
@@ -160,7 +177,7 @@ def run_fleet(
     try:
         for config, connect in zip(configs, connects, strict=True):
             links.append(open_link(config, connect, signing_key, impairment))
-        vehicles = [Vehicle(config, time.monotonic()) for config in configs]
+        vehicles = [vehicle_of(config, time.monotonic()) for config in configs]
         try:
             with until_stopped():
                 serve_fleet(vehicles, links)

@@ -1,5 +1,6 @@
 """`formation vehicles`: N simulated vehicles in one process (`vehicle_sim.fleet`), each its own
-MAVLink system on its own UDP socket, as N `formation vehicle` processes would be.
+MAVLink system on its own UDP socket, as N `formation vehicle` processes would be; with --plain N
+plain autopilots.
 
 Like `formation vehicle` it loads only what a vehicle needs.
 """
@@ -10,9 +11,9 @@ import argparse
 
 from protocol.errors import FormationError, LinkError
 from protocol.mavlink import is_vehicle_sysid
-from vehicle_sim.command import add_flight_options, vehicle_config
+from vehicle_sim.command import add_flight_options, kind_config
 from vehicle_sim.fleet import run_fleet
-from vehicle_sim.options import default_starts, point
+from vehicle_sim.options import add_plain_options, default_starts, point
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14550"
 
@@ -45,6 +46,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "K of the seeded random start, as `formation vehicle`)",
     )
     add_flight_options(parser)
+    add_plain_options(parser)
     return parser
 
 
@@ -80,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         raise FormationError(f"--start given {len(args.start)} times for {len(sysids)} vehicles")
     else:
         starts = args.start
-    configs = [vehicle_config(args, s, start) for s, start in zip(sysids, starts, strict=True)]
+    configs = [kind_config(args, s, start) for s, start in zip(sysids, starts, strict=True)]
     try:
         return run_fleet(configs, connects, args.signing_key, impairment=args.impair)
     except LinkError as exc:

@@ -86,6 +86,11 @@ def add_plain_options(parser: argparse.ArgumentParser) -> None:
         help="behave as a stock autopilot (PX4 or ArduPilot): setpoints in OFFBOARD or GUIDED, "
         "no follower rule, no FORMATION_* messages",
     )
+    add_autopilot_options(group, f"{MAX_SPEED:g}, PX4's MPC_XY_VEL_MAX")
+
+
+def add_autopilot_options(group: argparse._ActionsContainer, speed_default: str) -> None:
+    """--autopilot and --max-speed of plain vehicles (speed_default: the help's default)."""
     group.add_argument(
         "--autopilot",
         choices=sorted(FIRMWARES),
@@ -95,8 +100,7 @@ def add_plain_options(parser: argparse.ArgumentParser) -> None:
         "--max-speed",
         type=float,
         metavar="M/S",
-        help=f"a plain vehicle's speed toward its setpoint (default {MAX_SPEED:g}, PX4's "
-        "MPC_XY_VEL_MAX)",
+        help=f"a plain vehicle's speed toward its setpoint (default {speed_default})",
     )
 
 

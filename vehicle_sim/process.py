@@ -69,6 +69,11 @@ def open_link(
     )
 
 
+def vehicle_of(config: CommonConfig, now: float) -> CommonVehicle:
+    """The vehicle a configuration describes: a PlainVehicle for a PlainConfig, else a Vehicle."""
+    return (PlainVehicle if isinstance(config, PlainConfig) else Vehicle)(config, now)
+
+
 def serve(
     vehicle: CommonVehicle,
     link: Link,
@@ -119,8 +124,7 @@ def run_vehicle(
     """Run one vehicle (plain for a PlainConfig) until SIGTERM or SIGINT; LinkError if its link
     cannot be opened."""
     link = open_link(config, connect, signing_key, impairment)
-    kind = PlainVehicle if isinstance(config, PlainConfig) else Vehicle
-    vehicle = kind(config, time.monotonic())
+    vehicle = vehicle_of(config, time.monotonic())
     try:
         with until_stopped():
             serve(vehicle, link)

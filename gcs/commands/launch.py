@@ -1,4 +1,5 @@
-"""`formation launch`: the ground station and N vehicle processes on 127.0.0.1, one scenario."""
+"""`formation launch`: the ground station and N vehicle processes on 127.0.0.1, one scenario; K of
+the vehicles may be plain autopilots, whose rule the station hosts."""
 
 from __future__ import annotations
 
@@ -18,7 +19,12 @@ from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.live.options import live_observer
 from gcs.station import StationError
 from protocol.errors import FormationError, LinkError
-from vehicle_sim.options import add_vehicle_options, telemetry_rate
+from vehicle_sim.options import (
+    add_autopilot_options,
+    add_origin_option,
+    add_vehicle_options,
+    telemetry_rate,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -32,7 +38,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="K",
         help="vehicles per vehicle process (default: a process per core, at most 50 vehicles each)",
     )
+    plain = parser.add_argument_group("plain autopilots")
+    plain.add_argument(
+        "--plain",
+        type=int,
+        default=0,
+        metavar="K",
+        help="the last K of the N vehicles (the highest system ids) are stock autopilots whose "
+        "rule the station hosts (default 0)",
+    )
+    add_autopilot_options(plain, "U_max x slot rate, the speed the hosted rule needs")
     add_vehicle_options(parser)
+    add_origin_option(parser)
     add_station_options(parser)
     return parser
 
@@ -46,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
         signing_key=args.signing_key,
         impairment=args.impair,
         per_process=args.per_process,
+        plain=args.plain,
+        autopilot=args.autopilot,
+        max_speed=args.max_speed,
     )
     live = live_observer(args)
     recorder = open_recorder(args, "udpin:127.0.0.1 (launcher)")
