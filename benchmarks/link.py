@@ -137,7 +137,7 @@ class Meter(NullObserver):
         self.started = self.cpu = self.vehicles_cpu = self.wall = 0.0
         self.memory: list[tuple[float, float]] = []
 
-    def frame(self, direction, time_s, peer, raw, msg) -> None:
+    def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
         if direction == "tx":
             self.tx += self.measuring
             return

@@ -88,7 +88,7 @@ class ScaleMeter(Meter):
         self.longest_gap = 0.0
         self._last_rx: float | None = None
 
-    def frame(self, direction, time_s, peer, raw, msg) -> None:
+    def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
         super().frame(direction, time_s, peer, raw, msg)
         if direction == "rx" and self.measuring:
             if self._last_rx is not None:

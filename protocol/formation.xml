@@ -39,6 +39,8 @@
       <field type="uint8_t" name="reference_system">System ID of the reference vehicle whose position plus the offset is the goal; 0 for no reference (the offset is an absolute local position).</field>
       <field type="float" name="offset_x" units="m">Goal offset from the reference vehicle along local x (absolute local x if reference_system is 0).</field>
       <field type="float" name="offset_y" units="m">Goal offset from the reference vehicle along local y (absolute local y if reference_system is 0).</field>
+      <extensions/>
+      <field type="uint8_t" name="reference_network">Network of the reference vehicle, where a ground station serves several MAVLink networks (one UDP endpoint each): the reference is system reference_system of that network. 0 for the first network, the only one of a swarm of up to 250.</field>
     </message>
     <message id="54001" name="FORMATION_TICK">
       <description>Time-slot tick of the synchronizer (the GCS, in lockstep) to all vehicles: on tick k each vehicle decides its move for slot k from the FORMATION_STATE frames relayed to it since the previous tick, moves, and answers with FORMATION_STATE for slot k. A repeated tick is answered by repeating that state; the swarm advances in lockstep.</description>
@@ -46,7 +48,7 @@
       <field type="uint16_t" name="phase">Formation phase the synchronizer is in (0 for no phase).</field>
     </message>
     <message id="54002" name="FORMATION_STATE">
-      <description>State of one vehicle for a time slot (vehicle to GCS, once per slot, and again when its goal changes). The sender's system ID identifies the vehicle. The GCS relays the frame's bytes unchanged (source system ID and signature kept, as a MAVLink router does) to the vehicles that sense this one: they take (next_x, next_y) as its position for their next decision.</description>
+      <description>State of one vehicle for a time slot (vehicle to GCS, once per slot, and again when its goal changes). The sender's network and system ID identify the vehicle. The GCS relays the frame's bytes unchanged (source system ID and signature kept, as a MAVLink router does) to the vehicles that sense this one: they take (next_x, next_y) as its position for their next decision.</description>
       <field type="uint32_t" name="slot">Time slot k this state belongs to: the vehicle is at (x, y) at the start of slot k.</field>
       <field type="uint16_t" name="phase">Phase of the FORMATION_FOLLOW goal the vehicle pursues (0 if none, or if its goal came from SET_POSITION_TARGET_LOCAL_NED); doubles as the acknowledgement of FORMATION_FOLLOW.</field>
       <field type="float" name="x" units="m">Position along local x at the start of slot k.</field>
@@ -54,6 +56,8 @@
       <field type="float" name="next_x" units="m">Position along local x at the start of slot k + 1: x plus the move decided for slot k (equal to x while PENDING or when not moving).</field>
       <field type="float" name="next_y" units="m">Position along local y at the start of slot k + 1: y plus the move decided for slot k (equal to y while PENDING or when not moving).</field>
       <field type="uint8_t" name="flags" enum="FORMATION_STATE_FLAGS" display="bitmask">Status bits.</field>
+      <extensions/>
+      <field type="uint8_t" name="network">Network of the sender, where a ground station serves several MAVLink networks and relays states between them: the vehicle is (network, source system ID). 0 for the first network, the only one of a swarm of up to 250.</field>
     </message>
   </messages>
 </mavlink>

@@ -16,7 +16,7 @@ import socket
 import time
 from collections import Counter
 from collections.abc import Callable, Collection, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Literal
 
@@ -24,7 +24,7 @@ from protocol.address import Endpoint, SockAddr, parse_endpoint, resolve
 from protocol.errors import AddressInUseError, LinkError, UnknownSystemError
 from protocol.impair import Channel, Impairment, Way
 from protocol.mavlink import MAVLinkMessage, dialect
-from protocol.signing import KEY_BYTES, Parser, signing_timestamp
+from protocol.signing import KEY_BYTES, Parser, keep_fresh, sign_outgoing
 
 logger = logging.getLogger(__name__)
 
@@ -83,6 +83,12 @@ class LinkStats:
     """Datagrams the impairment lost or held: dropped_out, dropped_in, delayed_out, delayed_in
     (a datagram lost on the way in never reaches the other counters)."""
 
+    def __add__(self, other: "LinkStats") -> "LinkStats":
+        """The counters of two links together."""
+        return LinkStats(
+            **{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)}
+        )
+
     @property
     def rx_dropped(self) -> int:
         """All received frames the link dropped."""
@@ -125,11 +131,13 @@ class Peer:
 
 @dataclass(frozen=True, slots=True)
 class Received:
-    """An accepted frame: the decoded message, the address it came from, the time it arrived."""
+    """An accepted frame: the decoded message, the address it came from, the time it arrived,
+    and the network (the link's `network`) it came in on."""
 
     msg: MAVLinkMessage
     peer: SockAddr
     time_s: float
+    network: int = 0
 
 
 class Link:
@@ -142,7 +150,8 @@ class Link:
     ``impairment`` loses and delays datagrams both ways; delays are in real (monotonic) seconds,
     so a caller must call poll() or send() often for held datagrams to leave on time.
     ``receive_buffer`` is the SO_RCVBUF asked for (`receive_buffer_for`), what queues while the
-    caller is busy; ``receive_buffer_bytes`` is what the kernel granted.
+    caller is busy; ``receive_buffer_bytes`` is what the kernel granted. ``network`` tags what it
+    receives, for a station that serves several (`protocol.networks`).
     """
 
     def __init__(
@@ -158,7 +167,9 @@ class Link:
         clock: Callable[[], float] = time.time,
         impairment: Impairment | None = None,
         receive_buffer: int = RECV_BUFFER_BYTES,
+        network: int = 0,
     ) -> None:
+        self.network = network
         self.endpoint = address if isinstance(address, Endpoint) else parse_endpoint(address)
         if signing_key is not None and len(signing_key) != KEY_BYTES:
             raise LinkError(f"signing key must be {KEY_BYTES} bytes, got {len(signing_key)}")
@@ -177,10 +188,7 @@ class Link:
         self._mav = dialect.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._signing = self._mav.signing
         if signing_key is not None:
-            self._signing.secret_key = signing_key
-            self._signing.sign_outgoing = True
-            self._signing.link_id = link_id
-            self._signing.timestamp = signing_timestamp(clock())
+            sign_outgoing(self._mav, signing_key, link_id, clock())
         family, sockaddr = resolve(self.endpoint)
         self._remote: SockAddr | None = None
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
@@ -225,6 +233,11 @@ class Link:
     def peers(self) -> Mapping[int, Peer]:
         """Known systems by id, each with its latest address and when it was last heard."""
         return MappingProxyType(self._peers)
+
+    @property
+    def signing_key(self) -> bytes | None:
+        """The key it signs and checks frames with (None: no signing)."""
+        return self._signing.secret_key
 
     @property
     def in_flight(self) -> int:
@@ -336,7 +349,7 @@ class Link:
         self._learn(sysid, peer, now)
         self.stats.rx[m.get_type()] += 1
         self._notify("rx", now, peer, raw, m)
-        out.append(Received(m, peer, now))
+        out.append(Received(m, peer, now, self.network))
 
     def _learn(self, sysid: int, peer: SockAddr, now: float) -> None:
         known = self._peers.get(sysid)
@@ -392,12 +405,14 @@ class Link:
         *,
         sysids: Iterable[int] | None = None,
         exclude: Collection[int] = (),
+        foreign: bool = False,
     ) -> int:
         """Relay a received frame's exact bytes (its source system id and signature kept) to
-        sysids (default: every known system), never to its source system or to exclude; returns
-        the number of datagrams sent. Systems behind one router share an address: the router
-        gets one copy, even if the source is behind it too (a vehicle ignores its own frames)."""
-        origin = msg.get_srcSystem()
+        sysids (default: every known system), never to its source system (unless the frame is
+        foreign: it came in on another link, from another network) or to exclude; returns the
+        number of datagrams sent. Systems behind one router share an address: the router gets
+        one copy, even if the source is behind it too (a vehicle ignores its own frames)."""
+        origin = None if foreign else msg.get_srcSystem()
         targets = self._peers if sysids is None else sysids
         addresses = self._addresses(s for s in targets if s != origin and s not in exclude)
         self._transmit(bytes(msg.get_msgbuf()), msg, addresses)
@@ -408,10 +423,7 @@ class Link:
         return list(dict.fromkeys(self.address_of(s) for s in sysids))
 
     def _pack(self, msg: MAVLinkMessage) -> bytes:
-        if self._signing.secret_key is not None:
-            # keep timestamps near wall time, so a peer that starts later accepts our stream
-            now = signing_timestamp(self._clock())
-            self._signing.timestamp = max(self._signing.timestamp, now)
+        keep_fresh(self._mav, self._clock())
         raw = msg.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
         return raw

@@ -28,6 +28,8 @@ GCS_COMPID = dialect.MAV_COMP_ID_MISSIONPLANNER
 VEHICLE_COMPID = dialect.MAV_COMP_ID_AUTOPILOT1
 VEHICLE_SYSIDS = range(1, 251)
 """System ids a simulated vehicle may use (1..250)."""
+MAX_NETWORKS = 16
+"""MAVLink networks one ground station serves (`--listen` repeated), 250 vehicles each."""
 
 HEARTBEAT_PERIOD_S = 1.0
 LOST_AFTER_S = 5.0
@@ -47,6 +49,23 @@ TYPE_MASK_POSITION_YAW = 2552
 def is_vehicle_sysid(sysid: int) -> bool:
     """Whether sysid is in the range reserved for vehicles."""
     return sysid in VEHICLE_SYSIDS
+
+
+def vehicle_id(network: int, sysid: int) -> int:
+    """A system's swarm-wide id, (network, system id) as one number: 256 × network + system id,
+    so in the first network (the only one of a swarm of up to 250) it is the system id."""
+    return network << 8 | sysid
+
+
+def network_of(vehicle: int) -> tuple[int, int]:
+    """The (network, system id) of a swarm-wide id."""
+    return vehicle >> 8, vehicle & 0xFF
+
+
+def vehicle_name(vehicle: int) -> str:
+    """A swarm-wide id as people read it: the system id, "NETWORK:SYSID" beyond the first."""
+    network, sysid = network_of(vehicle)
+    return f"{network}:{sysid}" if network else str(sysid)
 
 
 class StateFlag(IntFlag):

@@ -28,6 +28,21 @@ def signing_timestamp(unix_time_s: float) -> int:
     return max(0, int((unix_time_s - SIGNING_EPOCH_UNIX_S) * TIMESTAMP_UNITS_PER_S))
 
 
+def sign_outgoing(mav: dialect.MAVLink, key: bytes, link_id: int, unix_time_s: float) -> None:
+    """Sign every frame mav packs from now on with key, as stream link_id."""
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = signing_timestamp(unix_time_s)
+
+
+def keep_fresh(mav: dialect.MAVLink, unix_time_s: float) -> None:
+    """Before packing: a signed stream's timestamp no older than wall time, so a peer that
+    starts later accepts it (pymavlink only adds one per frame)."""
+    if mav.signing.secret_key is not None:
+        mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp(unix_time_s))
+
+
 class Parser(dialect.MAVLink):
     """The dialect's parser, with the signature's HMAC checked before the replay state is touched.
 

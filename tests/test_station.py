@@ -167,7 +167,7 @@ def test_in_real_time_the_station_flies_a_line_and_the_vehicles_reach_it(fleet, 
     station = Station(hub, config)
     (result,) = station.run(scenario)
     assert result.report.reached and result.report.collisions == 0
-    reported = station.swarm.positions(station.sysids)
+    reported = station.swarm.positions(station.members)
     final = np.array([v.position for v in vehicles])
     assert np.abs(final - reported).max() < 1e-3  # reported (float32) where they really are
     assert all(v.armed for v in vehicles)

@@ -149,7 +149,7 @@ def test_replan_a_lost_vehicle_and_the_others_finish_every_phase(fleet, hub):
     assert [r.report.name for r in rest] == ["circle (center)", "line (center)"]
     assert all(r.report.reached and r.vehicles == 4 for r in rest)
     assert all(r.report.collisions == 0 for r in results)
-    assert station.sysids == [1, 2, 4, 5]
+    assert station.members == [1, 2, 4, 5]
     (replanned,) = events.of(EventKind.REPLANNED)
     assert replanned["lost"] == [3] and not replanned["hole"] and replanned["after_s"] < 1.0
     plans = events.of(EventKind.PLAN_COMPUTED)

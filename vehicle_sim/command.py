@@ -15,6 +15,7 @@ from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED, PlainConfig
 from vehicle_sim.common import CommonConfig
 from vehicle_sim.options import (
     add_failsafe_options,
+    add_network_option,
     add_origin_option,
     add_plain_options,
     add_process_options,
@@ -60,6 +61,7 @@ def add_flight_options(parser: argparse.ArgumentParser) -> None:
     add_vehicle_options(parser)
     add_swarm_options(parser)
     add_origin_option(parser)
+    add_network_option(parser)
     add_process_options(parser)
     add_failsafe_options(parser)
     add_rule_options(parser)
@@ -104,6 +106,7 @@ def _common(args: argparse.Namespace, sysid: int, start) -> dict:
         "telemetry_rate": telemetry_rate(args, swarm_size(args)),
         "arena": arena(args),
         "origin": args.origin,
+        "network": args.network,
     }
 
 

@@ -19,11 +19,13 @@ from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, MM, Origin, to_geodeti
 from protocol.mavlink import (
     DEFAULT_TELEMETRY_RATE,
     HEARTBEAT_PERIOD_S,
+    MAX_NETWORKS,
     TYPE_MASK_POSITION_ONLY,
     TYPE_MASK_POSITION_YAW,
     VEHICLE_SYSIDS,
     MAVLinkMessage,
     dialect,
+    vehicle_id,
 )
 from protocol.messages import heartbeat, statustext
 from vehicle_sim import paper
@@ -82,20 +84,29 @@ class Arena:
 class CommonConfig:
     """sysid: MAVLink system id; start: position at boot (local metres, x north, y east);
     telemetry_rate: position telemetry per second; arena: where setpoints may lie; origin: the
-    geodetic point at local (0, 0)."""
+    geodetic point at local (0, 0); network: the MAVLink network it is on, where the station
+    serves several (docs/processes.md, "Several networks")."""
 
     sysid: int
     start: tuple[float, float]
     telemetry_rate: float = DEFAULT_TELEMETRY_RATE
     arena: Arena = field(default_factory=Arena)
     origin: Origin = DEFAULT_ORIGIN
+    network: int = 0
 
     def __post_init__(self) -> None:
         if self.sysid not in VEHICLE_SYSIDS:
             raise FormationError(f"vehicle system id must be in 1..250, got {self.sysid}")
         check_rate("telemetry rate", self.telemetry_rate)
+        if not 0 <= self.network < MAX_NETWORKS:
+            raise FormationError(f"network must be in 0..{MAX_NETWORKS - 1}, got {self.network}")
         if not self.arena.contains(*self.start):
             raise FormationError(f"start {self.start} is outside the arena")
+
+    @property
+    def vehicle_id(self) -> int:
+        """Its swarm-wide id: (network, system id) as one number."""
+        return vehicle_id(self.network, self.sysid)
 
 
 def check_rate(name: str, value: float) -> None:

@@ -76,6 +76,18 @@ def add_origin_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_network_option(parser: argparse.ArgumentParser) -> None:
+    """--network: which of the station's MAVLink networks (its `--listen` endpoints) a vehicle
+    is on."""
+    parser.add_argument(
+        "--network",
+        type=int,
+        default=0,
+        metavar="K",
+        help="the station's network this vehicle is on, 0 for its first --listen (default 0)",
+    )
+
+
 def add_plain_options(parser: argparse.ArgumentParser) -> None:
     """--plain: a stock autopilot instead of the follower rule, and its --autopilot and
     --max-speed."""

@@ -65,6 +65,7 @@ def open_link(
         source_system=config.sysid,
         source_component=VEHICLE_COMPID,
         signing_key=signing_key,
+        link_id=config.network,  # a signed stream is (link id, system, component): one a network
         impairment=impairment,
     )
 

@@ -2,10 +2,10 @@
 one decision of the follower rule per slot. The process around it is `vehicle_sim.process`.
 
 The follower rule is `vehicle_sim.follower_rule.slot_moves`, with the noise keyed by the vehicle's
-system id, so with the same seed it draws what the batch simulator draws for it. Its goal and its
-neighbours' positions are what reached it over the link (float32). `decide_together` decides the
-slot of many vehicles in one call of the rule (a fleet in one process); a vehicle alone is a
-fleet of one (m = 1).
+swarm-wide id (its system id in the first network), so with the same seed it draws what the batch
+simulator draws for it. Its goal and its neighbours' positions are what reached it over the link
+(float32). `decide_together` decides the slot of many vehicles in one call of the rule (a fleet in
+one process); a vehicle alone is a fleet of one (m = 1).
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from protocol.mavlink import (
     StateFlag,
     dialect,
     is_vehicle_sysid,
+    vehicle_id,
+    vehicle_name,
 )
 from protocol.messages import statustext
 from vehicle_sim.common import (
@@ -41,9 +43,9 @@ from vehicle_sim.params import RuleParams
 
 @dataclass(frozen=True)
 class VehicleConfig(CommonConfig):
-    """As CommonConfig (sysid is also the rule's and the noise's vehicle id); lockstep: decide a
-    slot only on FORMATION_TICK, else every 1/slot_rate seconds; failsafe: when to hold and land
-    without a ground station or setpoints."""
+    """As CommonConfig (its swarm-wide id, `vehicle_id`, is the rule's and the noise's id);
+    lockstep: decide a slot only on FORMATION_TICK, else every 1/slot_rate seconds; failsafe:
+    when to hold and land without a ground station or setpoints."""
 
     seed: int = 0
     rule: RuleParams = field(default_factory=RuleParams)
@@ -58,8 +60,9 @@ class VehicleConfig(CommonConfig):
 
 @dataclass(frozen=True)
 class Goal:
-    """phase: the FORMATION_FOLLOW's (0 for a standard setpoint); reference: the system whose
-    relayed position plus target is the goal (0: target is the absolute goal)."""
+    """phase: the FORMATION_FOLLOW's (0 for a standard setpoint); reference: the swarm-wide id
+    of the vehicle whose relayed position plus target is the goal (0: target is the absolute
+    goal)."""
 
     phase: int
     reference: int
@@ -175,8 +178,12 @@ class Vehicle(CommonVehicle):
             self.refused["stale phase"] += 1
             return []
         reference = msg.reference_system
-        if reference == self.sysid or not (reference == 0 or is_vehicle_sysid(reference)):
-            return self._refuse("follow", f"reference {reference}")
+        if reference != 0:
+            reference = vehicle_id(msg.reference_network, reference)
+        if reference == self.config.vehicle_id or not (
+            reference == 0 or is_vehicle_sysid(msg.reference_system)
+        ):
+            return self._refuse("follow", f"reference {vehicle_name(reference)}")
         if not (math.isfinite(msg.offset_x) and math.isfinite(msg.offset_y)):
             return self._refuse("follow", "offset not finite")
         if reference == 0 and not self.config.arena.contains(msg.offset_x, msg.offset_y):
@@ -202,10 +209,10 @@ class Vehicle(CommonVehicle):
         return resumed
 
     def _on_state(self, msg: MAVLinkMessage, now: float) -> Reply:
-        source = msg.get_srcSystem()
-        if source == self.sysid:
+        source = vehicle_id(msg.network, msg.get_srcSystem())
+        if source == self.config.vehicle_id:
             return []
-        if not is_vehicle_sysid(source):
+        if not is_vehicle_sysid(msg.get_srcSystem()):
             self.refused["state from a non-vehicle"] += 1
         elif not (math.isfinite(msg.next_x) and math.isfinite(msg.next_y)):
             self.refused["state not finite"] += 1
@@ -321,9 +328,9 @@ class Vehicle(CommonVehicle):
         every = Neighbours(ids, positions, np.ones(ids.shape, bool), None, ages)
         gone = forgotten(self.position[None, :], every, self.config.rule)
         reference = None if self.goal is None else self.goal.reference
-        for sysid in ids[gone]:
-            if sysid != reference:
-                del self._seen[int(sysid)]
+        for vehicle in ids[gone]:
+            if vehicle != reference:
+                del self._seen[int(vehicle)]
         return Neighbours(ids, positions, ~gone, settled, ages)
 
     # -- messages it sends --------------------------------------------------------------------
@@ -331,7 +338,7 @@ class Vehicle(CommonVehicle):
     def _state(self, at: np.ndarray, then: np.ndarray, flags: int) -> MAVLinkMessage:
         phase = 0 if self.goal is None else self.goal.phase
         return dialect.MAVLink_formation_state_message(
-            self.slot, phase, at[0], at[1], then[0], then[1], int(flags)
+            self.slot, phase, at[0], at[1], then[0], then[1], int(flags), self.config.network
         )
 
     def _pending_state(self) -> MAVLinkMessage:
@@ -368,7 +375,7 @@ def decide_together(vehicles: Sequence[Vehicle], now: float) -> list[MAVLinkMess
             groups[vehicle.slot, vehicle.config.seed, vehicle.config.rule].append(i)
     for (slot, seed, rule), members in groups.items():
         moves[members], arrived[members] = slot_moves(
-            np.array([vehicles[i].sysid for i in members]),
+            np.array([vehicles[i].config.vehicle_id for i in members]),
             np.array([vehicles[i].position for i in members]),
             np.array([inputs[i].goal for i in members]),
             _stacked([inputs[i].neighbours for i in members]),

@@ -4,11 +4,12 @@ fly position setpoints and know nothing of our dialect (docs/processes.md, "Vehi
 Each hosted vehicle has a model in the station: a `vehicle_sim.vehicle.Vehicle`, the very logic
 an own-rule vehicle runs, fed what the station would send that vehicle (its orders, its
 neighbours' relayed states, ticks). Every slot the models of all hosted vehicles decide together
-(`decide_together`: one call of `slot_moves`, the noise keyed by each one's system id and the
-run's seed, as the batch simulator draws it). The station sends each autopilot its model's new
+(`decide_together`: one call of `slot_moves`, the noise keyed by each one's id and the run's
+seed, as the batch simulator draws it). The station sends each autopilot its model's new
 position as a SET_POSITION_TARGET_LOCAL_NED, streamed every SETPOINT_PERIOD_S, and takes each
-model's FORMATION_STATE (packed under the hosted vehicle's system id) as if the vehicle had sent
-it, relaying it to its neighbours as any other.
+model's FORMATION_STATE (packed under the hosted vehicle's system id and network, signed with the
+station's key if it signs) as if the vehicle had sent it, relaying it to its neighbours as any
+other.
 
 Positions: in real time a model starts each slot where its autopilot reports being; in lockstep
 it keeps its exact float64 position, and its decision is released only once the autopilot
@@ -23,6 +24,7 @@ stream when asked for OFFBOARD.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -32,8 +34,12 @@ from gcs.report import SimParams
 from gcs.station.swarm import Tracked, VehicleKind
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, dialect
 from protocol.messages import position_target
+from protocol.signing import keep_fresh, sign_outgoing
 from vehicle_sim.common import Arena
 from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
+
+HostedMessage = tuple[int, MAVLinkMessage]
+"""A message a hosted vehicle's model sent, with the vehicle's id."""
 
 SETPOINT_PERIOD_S = 0.2
 """Setpoints are re-sent this often (5 Hz): PX4 leaves OFFBOARD below 2 Hz, and refuses to enter
@@ -145,18 +151,25 @@ class Hosted:
     encoder: dialect.MAVLink
     setpoint: np.ndarray
     sent_s: float = -math.inf
-    waiting: MAVLinkMessage | None = None
+    waiting: HostedMessage | None = None
 
-    def packed(self, msg: MAVLinkMessage) -> MAVLinkMessage:
+    @property
+    def key(self) -> int:
+        """The hosted vehicle's id."""
+        return self.model.config.vehicle_id
+
+    def packed(self, msg: MAVLinkMessage) -> HostedMessage:
         """msg as the vehicle would have sent it: packed under its system id."""
+        keep_fresh(self.encoder, time.time())
         msg.pack(self.encoder)
         self.encoder.seq = (self.encoder.seq + 1) % 256
-        return msg
+        return self.key, msg
 
 
 class Host:
-    """The hosted vehicles of one station. `send(sysid, msg)` puts a message on the link; the
-    methods return the hosted vehicles' messages for the station to take as received."""
+    """The hosted vehicles of one station, by id. `send(id, msg)` puts a message on the link;
+    the methods return the hosted vehicles' messages for the station to take as received.
+    signing_key: the station's, which the models' states are signed with (None: unsigned)."""
 
     def __init__(
         self,
@@ -165,20 +178,24 @@ class Host:
         lockstep: bool,
         slot_rate: float,
         send: Callable[[int, MAVLinkMessage], None],
+        signing_key: bytes | None = None,
     ) -> None:
         self.vehicles: dict[int, Hosted] = {}
         self._sim, self._seed, self._lockstep, self._slot_rate = sim, seed, lockstep, slot_rate
         self._send = send
+        self._signing_key = signing_key
 
-    def __contains__(self, sysid: int) -> bool:
-        return sysid in self.vehicles
+    def __contains__(self, key: int) -> bool:
+        return key in self.vehicles
 
-    def add(self, vehicle: Tracked, now: float) -> list[MAVLinkMessage]:
-        """Host a stock autopilot from where it reports being; returns its model's first state."""
+    def add(self, vehicle: Tracked, now: float) -> list[HostedMessage]:
+        """Host a stock autopilot from where it reports being (a new model if it was hosted
+        before and came back); returns its model's first state."""
         config = VehicleConfig(
             vehicle.sysid,
             vehicle.reported,
             arena=MODEL_ARENA,
+            network=vehicle.network,
             seed=self._seed,
             rule=self._sim.rule,
             lockstep=self._lockstep,
@@ -186,37 +203,45 @@ class Host:
         )
         model = Vehicle(config, now)
         encoder = dialect.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=VEHICLE_COMPID)
+        if self._signing_key is not None:
+            sign_outgoing(encoder, self._signing_key, vehicle.network, time.time())
         hosted = Hosted(model, Handshake(vehicle.kind, now), encoder, model.position.copy())
-        self.vehicles[vehicle.sysid] = hosted
+        self.vehicles[vehicle.id] = hosted
         return [hosted.packed(model.last_state)]
 
-    def ready(self, sysid: int) -> bool:
-        return self.vehicles[sysid].handshake.done
+    def remove(self, key: int) -> None:
+        """Stop hosting a vehicle (it was lost): if it comes back it is hosted afresh."""
+        self.vehicles.pop(key, None)
+
+    def ready(self, key: int) -> bool:
+        return self.vehicles[key].handshake.done
 
     def failures(self) -> dict[int, str]:
         return {s: h.handshake.failure for s, h in self.vehicles.items() if h.handshake.failure}
 
-    def acknowledged(self, sysid: int, ack: MAVLinkMessage, now: float) -> None:
-        self.vehicles[sysid].handshake.acknowledged(ack, now)
+    def acknowledged(self, key: int, ack: MAVLinkMessage, now: float) -> None:
+        self.vehicles[key].handshake.acknowledged(ack, now)
 
-    def deliver(self, sysid: int, msg: MAVLinkMessage, now: float) -> list[MAVLinkMessage]:
+    def deliver(self, key: int, msg: MAVLinkMessage, now: float) -> list[HostedMessage]:
         """What the station sends this hosted vehicle, given to its model; its answers (states,
         setpoint echoes) come back."""
-        hosted = self.vehicles[sysid]
+        hosted = self.vehicles[key]
         kept = ("FORMATION_STATE", "POSITION_TARGET_LOCAL_NED")
         replies = hosted.model.handle(msg, now)
         return [hosted.packed(m) for m in replies if m.get_type() in kept]
 
-    def decide(self, sysids: list[int], now: float, reported: dict[int, tuple[float, float]]):
+    def decide(
+        self, keys: list[int], now: float, reported: dict[int, tuple[float, float]]
+    ) -> list[HostedMessage]:
         """One slot of these hosted vehicles, decided together. Real time: from where they
         report being, and their states come back at once. Lockstep: those a tick asked, from
         their exact positions; their states come back from `service` once they are there."""
         if self._lockstep:
-            chosen = [self.vehicles[s] for s in sysids if self.vehicles[s].model.decision_owed]
+            chosen = [self.vehicles[k] for k in keys if self.vehicles[k].model.decision_owed]
         else:
-            chosen = [self.vehicles[s] for s in sysids if s in reported]
+            chosen = [self.vehicles[k] for k in keys if k in reported]
             for hosted in chosen:
-                hosted.model.position = np.array(reported[hosted.model.sysid], dtype=float)
+                hosted.model.position = np.array(reported[hosted.key], dtype=float)
         if not chosen:
             return []
         states = decide_together([h.model for h in chosen], now)
@@ -230,18 +255,18 @@ class Host:
                 out.append(hosted.packed(state))
         return out
 
-    def service(self, now: float, vehicles: Mapping[int, Tracked]) -> list[MAVLinkMessage]:
+    def service(self, now: float, vehicles: Mapping[int, Tracked]) -> list[HostedMessage]:
         """Commands and setpoints due (the setpoint mode asked again if the vehicle left it); a
         model flies only while its handshake is done; lockstep decisions whose vehicle reached
         its setpoint."""
         out = []
-        for sysid, hosted in self.vehicles.items():
-            vehicle = vehicles[sysid]
+        for key, hosted in self.vehicles.items():
+            vehicle = vehicles[key]
             hosted.handshake.heartbeat(vehicle.custom_mode, vehicle.beat_s, now)
             hosted.model.armed = hosted.handshake.done
-            command = hosted.handshake.due(sysid, now)
+            command = hosted.handshake.due(vehicle.sysid, now)
             if command is not None:
-                self._send(sysid, command)
+                self._send(key, command)
             if hosted.handshake.failure is None:
                 self._stream(hosted, now)
             if hosted.waiting is not None and _at(vehicle.reported, hosted.setpoint):
@@ -252,7 +277,7 @@ class Host:
     def _stream(self, hosted: Hosted, now: float, force: bool = False) -> None:
         if force or now - hosted.sent_s >= SETPOINT_PERIOD_S:
             x, y = (float(v) for v in hosted.setpoint)
-            self._send(hosted.model.sysid, position_target(hosted.model.sysid, x, y))
+            self._send(hosted.key, position_target(hosted.model.sysid, x, y))
             hosted.sent_s = now
 
 

@@ -30,7 +30,7 @@ from gcs.orders import Orders, goals, orders_for
 from gcs.plan import Phase
 from gcs.report import PhaseReport, PhaseTally, SimParams
 from gcs.scenario import Scenario, Step, phases_of
-from gcs.station.hosted import Host
+from gcs.station.hosted import Host, HostedMessage
 from gcs.station.membership import (
     ADMIT_AFTER_S,
     LossPolicy,
@@ -52,8 +52,12 @@ from protocol.mavlink import (
     VEHICLE_COMPID,
     MAVLinkMessage,
     dialect,
+    network_of,
+    vehicle_id,
+    vehicle_name,
 )
 from protocol.messages import heartbeat
+from protocol.networks import Networks
 from protocol.timers import Timer
 
 ORDER_PERIOD_S = 0.4
@@ -133,22 +137,23 @@ class _Flight:
 
 
 class Station:
-    """The GCS on an open Link. `check` is called on every turn of the loop (the launcher
-    raises there when a child died); `observer` sees frames, events and scenes."""
+    """The GCS on an open Link, or on the Links of several networks (vehicles known by
+    swarm-wide id, `protocol.mavlink.vehicle_id`). `check` is called on every turn of the loop
+    (the launcher raises there when a child died); `observer` sees frames, events and scenes."""
 
     def __init__(
         self,
-        link: Link,
+        link: Link | Networks,
         config: StationConfig,
         observer: Observer | None = None,
         check: Callable[[], None] = lambda: None,
     ) -> None:
-        self.link = link
+        self.networks = link if isinstance(link, Networks) else Networks([link])
         self.config = config
         self.observer = observer or NullObserver()
-        link.on_frame = self.observer.frame
+        self.networks.set_frame_hook(self.observer.frame)
         self.swarm = Swarm(config.origin)
-        self.sysids: list[int] = []
+        self.members = []
         self.refused: Counter[str] = Counter()
         self.slot = 0
         self._check = check
@@ -172,10 +177,21 @@ class Station:
             config.seed,
             config.lockstep,
             config.slot_rate,
-            lambda sysid, msg: self.link.send(msg, sysid=sysid),
+            lambda key, msg: self.networks.send(msg, key),
+            self.networks.links[0].signing_key,
         )
         self.left_out: dict[int, str] = {}
         """Stock autopilots that refused arming or their mode (or never answered), and why."""
+
+    @property
+    def members(self) -> list[int]:
+        """The swarm's vehicles by id: robot i of the plan flown is members[i]."""
+        return self._members
+
+    @members.setter
+    def members(self, ids: list[int]) -> None:
+        self._members = ids
+        self._robot = {key: i for i, key in enumerate(ids)}
 
     # -- the run ------------------------------------------------------------------------------
 
@@ -213,8 +229,8 @@ class Station:
             return False
 
         self._wait(ready)
-        self.sysids = self._ready()
-        states = [self.swarm.vehicles[s].state for s in self.sysids]
+        self.members = self._ready()
+        states = [self.swarm.vehicles[s].state for s in self.members]
         self._phase_number = max(state.phase for state in states)
         if self.config.lockstep:
             self.slot = max(s.slot + (0 if is_pending(s) else 1) for s in states)
@@ -231,14 +247,14 @@ class Station:
 
     def _wanted(self) -> list[int]:
         present = [s for s in self.swarm.present() if s not in self.left_out]
-        return self.sysids or present[: self.config.vehicles]
+        return self.members or present[: self.config.vehicles]
 
     def _reported(self) -> np.ndarray:
-        return self.swarm.positions(self.sysids)
+        return self.swarm.positions(self.members)
 
     def _flying(self) -> list[int]:
         """The swarm's vehicles not lost since its phase was planned."""
-        return [s for s in self.sysids if s not in self._lost]
+        return [s for s in self.members if s not in self._lost]
 
     def _fly_step(self, step: Step) -> list[PhaseResult]:
         """Fly one conversion; when vehicles are lost or admitted, its phases not yet flown are
@@ -246,7 +262,7 @@ class Station:
         hole)."""
         results: list[PhaseResult] = []
         done: set[str] = set()
-        leader = None if step.leader is None else self.sysids[step.leader]
+        leader = None if step.leader is None else self.members[step.leader]
         phases = self._phases(step, leader, done)
         planned = next(phases, None)
         while planned is not None:
@@ -262,9 +278,9 @@ class Station:
 
     def _phases(self, step: Step, leader: int | None, done: set[str]):
         """The step's phases not done yet, planned for the swarm as it is when the first is
-        asked for; the operator's leader (a system id) leads while it flies."""
-        formation = formations.make(step.formation, len(self.sysids), self._scenario.area)
-        index = self.sysids.index(leader) if leader in self.sysids else None
+        asked for; the operator's leader (a vehicle id) leads while it flies."""
+        formation = formations.make(step.formation, len(self.members), self._scenario.area)
+        index = self._robot.get(leader)
         for phase in phases_of(dataclasses.replace(step, leader=index), formation, self._reported):
             if phase.kind not in done:
                 yield phase, formation, None
@@ -277,7 +293,7 @@ class Station:
         if not self._lost and not admitted:
             return False, None
         lost = sorted(self._lost)
-        members = sorted((set(self.sysids) - set(lost)) | set(admitted))
+        members = sorted((set(self.members) - set(lost)) | set(admitted))
         if len(members) < self._minimum:
             raise StationError(
                 f"{len(members)} left after losing vehicle(s) {', '.join(map(str, lost))}: "
@@ -298,7 +314,7 @@ class Station:
                 "after_s": self._clock() - detected,
             },
         )
-        self.sysids = members
+        self.members = members
         self._lost, self._admitted = {}, {}
         return True, holed
 
@@ -306,10 +322,10 @@ class Station:
         """The `hole` policy: the phase flown on by the others, the lost vehicles' slots empty."""
         phase, formation, orders = planned
         orders = orders or self._flight.orders
-        for sysid in reversed(lost):
-            robot = self.sysids.index(sysid)
+        for key in reversed(lost):
+            robot = self._robot[key]
             phase, orders = phase_without(phase, robot), orders_without(orders, robot)
-        kept = [s for s in self.sysids if s not in lost]
+        kept = [s for s in self.members if s not in lost]
         positions = self.swarm.positions(kept)
         cost = float(np.sum((goals(orders, positions) - positions) ** 2))
         return dataclasses.replace(phase, estimated_cost=cost), formation, orders
@@ -319,25 +335,25 @@ class Station:
         if orders is None:
             orders = orders_for(phase, formation, self._reported())
         self._phase_number += 1
-        messages = order_messages(phase, orders, self.sysids, self._phase_number)
-        states = [self.swarm.vehicles[s].state for s in self.sysids]
+        messages = order_messages(phase, orders, self.members, self._phase_number)
+        states = [self.swarm.vehicles[s].state for s in self.members]
         flight = _Flight(
             self._phase_number,
             phase,
             orders,
             messages,
-            PhaseTally.start(len(self.sysids)),
+            PhaseTally.start(len(self.members)),
             [-np.inf] * len(messages),
             {
                 s: state.slot - 1 if is_pending(state) else state.slot
-                for s, state in zip(self.sysids, states, strict=True)
+                for s, state in zip(self.members, states, strict=True)
             },
         )
         self._flight = flight
         self._event(EventKind.PLAN_COMPUTED, self._plan_data(flight))
         self._stream_orders()
         started = {"phase": flight.number, "name": phase.name, "slot": self.slot}
-        self._event(EventKind.PHASE_STARTED, started | {"vehicles": len(self.sysids)})
+        self._event(EventKind.PHASE_STARTED, started | {"vehicles": len(self.members)})
         if self.config.lockstep:
             self._wait(self._all_acknowledged)
         else:
@@ -355,7 +371,7 @@ class Station:
         report = flight.tally.report(
             phase.name, phase.estimated_cost, final, goals(orders, final), slots, reached
         )
-        result = PhaseResult(report, self._clock() - began, len(self.sysids), interrupted)
+        result = PhaseResult(report, self._clock() - began, len(self.members), interrupted)
         self._event(EventKind.PHASE_FINISHED, {"phase": flight.number} | result.as_dict())
         return result
 
@@ -374,11 +390,11 @@ class Station:
             "name": flight.phase.name,
             "kind": flight.phase.kind,
             "estimated_cost": float(flight.phase.estimated_cost),
-            "leader": None if leader is None else self.sysids[leader],
+            "leader": None if leader is None else self.members[leader],
             "center": None if center is None else [float(v) for v in center],
             "goals": {
                 s: [float(v) for v in g]
-                for s, g in zip(self.sysids, flight.phase.goals, strict=True)
+                for s, g in zip(self.members, flight.phase.goals, strict=True)
             },
         }
 
@@ -388,7 +404,7 @@ class Station:
 
     def _orders(self) -> list[tuple[int, MAVLinkMessage]]:
         """Each flying vehicle's order for the phase."""
-        pairs = zip(self.sysids, self._flight.messages, strict=True)
+        pairs = zip(self.members, self._flight.messages, strict=True)
         return [(s, m) for s, m in pairs if s not in self._lost]
 
     def _observe_slot(self, flight: _Flight) -> None:
@@ -406,8 +422,8 @@ class Station:
             if reference >= 0:
                 followers.setdefault(int(reference), []).append(i)
         self._receivers = {
-            sysid: [self.sysids[i] for i in {*index[j][present[j]], *followers.get(j, ())}]
-            for j, sysid in enumerate(self.sysids)
+            key: [self.members[i] for i in {*index[j][present[j]], *followers.get(j, ())}]
+            for j, key in enumerate(self.members)
         }
         return index, present
 
@@ -415,15 +431,15 @@ class Station:
         """Relay every state to its receivers, tick, wait for every decision."""
         self._observe_slot(flight)
         vehicles = self.swarm.vehicles
-        for sysid in self.sysids:
-            self._relay(vehicles[sysid].state)
+        for key in self.members:
+            self._relay(key, vehicles[key].state)
         slot = self.slot
         self._tick = dialect.MAVLink_formation_tick_message(slot, flight.number)
-        self.link.broadcast(self._tick, exclude=self._outsiders() | set(self.host.vehicles))
+        self.networks.broadcast(self._tick, exclude=self._outsiders() | set(self.host.vehicles))
         self._tick_sent_s = now = self._clock()
         hosted = self._hosted_flying()
-        for sysid in hosted:
-            self.host.deliver(sysid, self._tick, now)
+        for key in hosted:
+            self.host.deliver(key, self._tick, now)
         self.host.decide(hosted, now, {})
         self._wait(lambda: all(vehicles[s].decided(slot) for s in self._flying()))
         self._tick = None
@@ -446,7 +462,7 @@ class Station:
         )
 
     def _outsiders(self) -> set[int]:
-        return set(self.link.peers) - set(self.sysids)
+        return self.networks.peers - set(self.members)
 
     # -- the loop -----------------------------------------------------------------------------
 
@@ -456,11 +472,11 @@ class Station:
 
     def _service(self, timeout: float) -> None:
         """One turn: receive what is there (waiting up to timeout), then the periodic work."""
-        for received in self.link.poll(max(timeout, 0.0)):
+        for received in self.networks.poll(max(timeout, 0.0)):
             self._on_frame(received)
         now = self._clock()
         if self._heartbeat.due(now, HEARTBEAT_PERIOD_S):
-            self.link.broadcast(heartbeat(dialect.MAV_TYPE_GCS))
+            self.networks.broadcast(heartbeat(dialect.MAV_TYPE_GCS))
         self._find_lost(now)
         self._classify(now)
         self._take_hosted(self.host.service(now, self.swarm.vehicles))
@@ -474,18 +490,20 @@ class Station:
     def _find_lost(self, now: float) -> None:
         for vehicle in self.swarm.newly_lost(now, self.config.lost_after_s):
             silent = now - vehicle.heard_s
-            self._event(EventKind.VEHICLE_LOST, {"sysid": vehicle.sysid, "silent_s": silent})
-            self._admitted.pop(vehicle.sysid, None)
-            if vehicle.sysid not in self.sysids or vehicle.sysid in self._lost:
+            self._event(EventKind.VEHICLE_LOST, {"sysid": vehicle.id, "silent_s": silent})
+            self._admitted.pop(vehicle.id, None)
+            self.host.remove(vehicle.id)  # if it comes back, it is told apart and hosted anew
+            if vehicle.id not in self._robot or vehicle.id in self._lost:
                 continue
             if self.config.on_loss == LossPolicy.ABORT:
-                raise StationError(f"vehicle {vehicle.sysid} lost: silent for {silent:.1f} s")
-            self._lost[vehicle.sysid] = now
+                name = vehicle_name(vehicle.id)
+                raise StationError(f"vehicle {name} lost: silent for {silent:.1f} s")
+            self._lost[vehicle.id] = now
 
     def _classify(self, now: float) -> None:
         """Host the rule of every vehicle found to be a stock autopilot."""
         for vehicle in self.swarm.new_kinds(now):
-            data = {"sysid": vehicle.sysid, "kind": vehicle.kind, "position": vehicle.reported}
+            data = {"sysid": vehicle.id, "kind": vehicle.kind, "position": vehicle.reported}
             self._event(EventKind.VEHICLE_KIND, data)
             self._take_hosted(self.host.add(vehicle, now))
 
@@ -497,23 +515,23 @@ class Station:
         vehicles = self.swarm.vehicles
         return {s: vehicles[s].reported for s in self.host.vehicles if vehicles[s].reported}
 
-    def _take_hosted(self, messages: list[MAVLinkMessage]) -> None:
+    def _take_hosted(self, messages: list[HostedMessage]) -> None:
         """Messages of the hosted vehicles' models, taken as if the vehicles had sent them."""
-        for msg in messages:
-            vehicle = self.swarm.hosted(msg)
+        for key, msg in messages:
+            vehicle = self.swarm.hosted(key, msg)
             if msg.get_type() == "FORMATION_STATE":
                 self._on_state(vehicle, msg)
 
     def _leave_out_refused(self, now: float) -> None:
         """A stock autopilot that refused arming or its mode, or never answered, is left out
         (if it flies, as a lost vehicle is: the phase is planned again without it)."""
-        for sysid, reason in self.host.failures().items():
-            if sysid in self.left_out:
+        for key, reason in self.host.failures().items():
+            if key in self.left_out:
                 continue
-            self.left_out[sysid] = reason
-            self._event(EventKind.VEHICLE_REFUSED, {"sysid": sysid, "reason": reason})
-            if sysid in self.sysids and sysid not in self._lost:
-                self._lost[sysid] = now
+            self.left_out[key] = reason
+            self._event(EventKind.VEHICLE_REFUSED, {"sysid": key, "reason": reason})
+            if key in self._robot and key not in self._lost:
+                self._lost[key] = now
 
     def _room(self) -> int:
         """How many more vehicles the swarm takes."""
@@ -521,102 +539,102 @@ class Station:
 
     def _candidates(self, now: float) -> list[int]:
         """Vehicles outside the swarm heard steadily for long enough to be admitted."""
-        if not self.sysids or self._room() <= 0:
+        if not self.members or self._room() <= 0:
             return []
         return [
             s
             for s in self.swarm.present()
-            if s not in self.sysids
+            if s not in self._robot
             and s not in self._admitted
             and s not in self.left_out
             and self._steady(s, now)
         ]
 
-    def _steady(self, sysid: int, now: float) -> bool:
-        vehicle = self.swarm.vehicles[sysid]
+    def _steady(self, key: int, now: float) -> bool:
+        vehicle = self.swarm.vehicles[key]
         return now - vehicle.found_s >= admit_delay(self.config.admit_after_s, vehicle.losses)
 
     def _admit(self, now: float) -> None:
         """Admit steady candidates once armed and with a fresh state, while there is room."""
-        for sysid in self._candidates(now)[: self._room()]:
-            vehicle = self.swarm.vehicles[sysid]
+        for key in self._candidates(now)[: self._room()]:
+            vehicle = self.swarm.vehicles[key]
             if vehicle.armed and vehicle.state is not None:
-                self._admitted[sysid] = now
-                self._event(EventKind.VEHICLE_ADMITTED, {"sysid": sysid})
+                self._admitted[key] = now
+                self._event(EventKind.VEHICLE_ADMITTED, {"sysid": key})
 
     def _on_frame(self, received: Received) -> None:
         msg = received.msg
-        news, vehicle = self.swarm.heard(msg, self._clock())
+        news, vehicle = self.swarm.heard(msg, self._clock(), received.network)
         if news == "found":
             self._event(
-                EventKind.VEHICLE_FOUND, {"sysid": vehicle.sysid, "address": list(received.peer)}
+                EventKind.VEHICLE_FOUND, {"sysid": vehicle.id, "address": list(received.peer)}
             )
         elif news is not None:
-            self._refuse(f"{msg.get_type()} {news}", msg)
+            self._refuse(f"{msg.get_type()} {news}", msg, received.network)
             return
         if vehicle is None:
             return
         if msg.get_type() == "STATUSTEXT":
-            text = {"sysid": vehicle.sysid, "severity": msg.severity, "text": msg.text}
+            text = {"sysid": vehicle.id, "severity": msg.severity, "text": msg.text}
             self._event(EventKind.VEHICLE_STATUS, text)
-        elif msg.get_type() == "COMMAND_ACK" and vehicle.sysid in self.host:
-            self.host.acknowledged(vehicle.sysid, msg, self._clock())
+        elif msg.get_type() == "COMMAND_ACK" and vehicle.id in self.host:
+            self.host.acknowledged(vehicle.id, msg, self._clock())
         elif msg.get_type() == "FORMATION_STATE":
             self._on_state(vehicle, msg)
 
     def _on_state(self, vehicle: Tracked, msg: MAVLinkMessage) -> None:
         """A vehicle's FORMATION_STATE (or a hosted one's): counted, relayed in real time."""
-        if vehicle.sysid not in self.sysids and self.sysids:
+        if vehicle.id not in self._robot and self.members:
             if self._room() <= 0:
-                self._refuse("state from a vehicle outside the swarm", msg)
+                self._refuse("state from a vehicle outside the swarm", msg, vehicle.network)
             return
         self._count_move(vehicle, msg)
         if not self.config.lockstep:
-            self._relay(msg)
+            self._relay(vehicle.id, msg)
 
-    def _relay(self, state: MAVLinkMessage) -> None:
-        """A vehicle's state to the vehicles that get it: on the link, or to hosted models."""
-        receivers = self._receivers.get(state.get_srcSystem(), [])
+    def _relay(self, sender: int, state: MAVLinkMessage) -> None:
+        """A vehicle's state to the vehicles that get it: on the links, or to hosted models."""
+        receivers = self._receivers.get(sender, [])
         now = self._clock()
-        for sysid in receivers:
-            if sysid in self.host:
-                self.host.deliver(sysid, state, now)
-        others = [s for s in receivers if s not in self.host]
+        for key in receivers:
+            if key in self.host:
+                self.host.deliver(key, state, now)
+        others = [k for k in receivers if k not in self.host]
         if others:
-            self.link.forward(state, sysids=others)
+            self.networks.forward(state, network=network_of(sender)[0], vehicles=others)
 
     def _count_move(self, vehicle: Tracked, msg: MAVLinkMessage) -> None:
         flight = self._flight
         if flight is None or is_pending(msg):
             return
-        if msg.slot <= flight.counted[vehicle.sysid]:
+        if msg.slot <= flight.counted[vehicle.id]:
             return
-        flight.counted[vehicle.sysid] = msg.slot
-        robot = self.sysids.index(vehicle.sysid)
+        flight.counted[vehicle.id] = msg.slot
+        robot = self._robot[vehicle.id]
         flight.tally.moved(robot, float(np.hypot(msg.next_x - msg.x, msg.next_y - msg.y)))
 
     def _ask_vehicles(self, now: float) -> None:
         """Arm the vehicles that will fly or may join; ask for a state from those that sent none
         yet."""
-        for sysid in self._wanted() + self._candidates(now):
-            vehicle = self.swarm.vehicles[sysid]
+        for key in self._wanted() + self._candidates(now):
+            vehicle = self.swarm.vehicles[key]
             answered = vehicle.armed and vehicle.state is not None
-            if answered or now - self._asked.get(sysid, -np.inf) < REQUEST_PERIOD_S:
+            if answered or now - self._asked.get(key, -np.inf) < REQUEST_PERIOD_S:
                 continue
-            if sysid in self.host:
+            if key in self.host:
                 continue
-            self._asked[sysid] = now
+            self._asked[key] = now
             if not vehicle.armed and not _maybe_stock(vehicle):
-                self._command(sysid, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+                self._command(vehicle, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
             if vehicle.state is None:
                 state_id = dialect.MAVLINK_MSG_ID_FORMATION_STATE
-                self._command(sysid, dialect.MAV_CMD_REQUEST_MESSAGE, float(state_id))
+                self._command(vehicle, dialect.MAV_CMD_REQUEST_MESSAGE, float(state_id))
 
-    def _command(self, sysid: int, command: int, param1: float) -> None:
+    def _command(self, vehicle: Tracked, command: int, param1: float) -> None:
         msg = dialect.MAVLink_command_long_message(
-            sysid, VEHICLE_COMPID, command, 0, param1, 0, 0, 0, 0, 0, 0
+            vehicle.sysid, VEHICLE_COMPID, command, 0, param1, 0, 0, 0, 0, 0, 0
         )
-        self.link.send(msg, sysid=sysid)
+        self.networks.send(msg, vehicle.id)
 
     def _stream_orders(self) -> None:
         """Setpoints every ORDER_PERIOD_S; FORMATION_FOLLOW until acknowledged, and again to a
@@ -624,16 +642,16 @@ class Station:
         flight, now = self._flight, self._clock()
         if flight is None:
             return
-        for i, (sysid, order) in enumerate(zip(self.sysids, flight.messages, strict=True)):
-            if sysid in self._lost or now - flight.sent_s[i] < ORDER_PERIOD_S:
+        for i, (key, order) in enumerate(zip(self.members, flight.messages, strict=True)):
+            if key in self._lost or now - flight.sent_s[i] < ORDER_PERIOD_S:
                 continue
-            vehicle = self.swarm.vehicles[sysid]
+            vehicle = self.swarm.vehicles[key]
             if is_follow(order) and acknowledged(vehicle, order) and not vehicle.holding():
                 continue
-            if sysid in self.host:
-                self._take_hosted(self.host.deliver(sysid, order, now))
+            if key in self.host:
+                self._take_hosted(self.host.deliver(key, order, now))
             else:
-                self.link.send(order, sysid=sysid)
+                self.networks.send(order, key)
             flight.sent_s[i] = now
 
     def _repeat_tick(self, now: float) -> None:
@@ -641,30 +659,33 @@ class Station:
         if self._tick is None or now - self._tick_sent_s < self.config.retry_s:
             return
         self._tick_sent_s = now
-        for sysid in self._flying():
-            if sysid in self.host:
+        for key in self._flying():
+            if key in self.host:
                 continue
-            if not self.swarm.vehicles[sysid].decided(self._tick.slot):
-                self.link.send(self._tick, sysid=sysid)
+            if not self.swarm.vehicles[key].decided(self._tick.slot):
+                self.networks.send(self._tick, key)
 
     # -- observer -----------------------------------------------------------------------------
 
     def _event(self, kind: EventKind, data: dict) -> None:
         self.observer.event(time.time(), kind, data)
 
-    def _refuse(self, reason: str, msg: MAVLinkMessage) -> None:
+    def _refuse(self, reason: str, msg: MAVLinkMessage, network: int) -> None:
         self.refused[reason] += 1
-        self._event(EventKind.REFUSED_INPUT, {"reason": reason, "sysid": msg.get_srcSystem()})
+        sender = vehicle_id(network, msg.get_srcSystem())
+        self._event(EventKind.REFUSED_INPUT, {"reason": reason, "sysid": sender})
 
     def _scene(self, flight: _Flight, positions: np.ndarray) -> None:
         current = goals(flight.orders, positions)
         references = {
-            self.sysids[i]: self.sysids[r] for i, r in enumerate(flight.orders.reference) if r >= 0
+            self.members[i]: self.members[r]
+            for i, r in enumerate(flight.orders.reference)
+            if r >= 0
         }
         self.observer.scene(
             time.time(),
-            {s: (float(p[0]), float(p[1])) for s, p in zip(self.sysids, positions, strict=True)},
-            {s: (float(g[0]), float(g[1])) for s, g in zip(self.sysids, current, strict=True)},
+            {s: (float(p[0]), float(p[1])) for s, p in zip(self.members, positions, strict=True)},
+            {s: (float(g[0]), float(g[1])) for s, g in zip(self.members, current, strict=True)},
             [(float(x), float(y)) for x, y in flight.phase.goals],
             references,
         )
@@ -672,7 +693,7 @@ class Station:
     def summary(self) -> dict:
         """Link counters, refusals, and frames missing from each vehicle's sequence numbers."""
         missing = {s: v.missing_frames for s, v in self.swarm.vehicles.items()}
-        return self.link.stats.summary() | {
+        return self.networks.summary() | {
             "refused": dict(self.refused),
             "missing_frames": sum(missing.values()),
         }

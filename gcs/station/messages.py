@@ -9,24 +9,26 @@ from gcs.modes import PhaseKind
 from gcs.orders import Orders
 from gcs.plan import Phase
 from gcs.station.swarm import Tracked
-from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, StateFlag, dialect
+from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, StateFlag, dialect, network_of
 from protocol.messages import position_target
 
 
 def order_messages(
-    phase: Phase, orders: Orders, sysids: Sequence[int], number: int
+    phase: Phase, orders: Orders, members: Sequence[int], number: int
 ) -> list[MAVLinkMessage]:
-    """One message per vehicle (robot i is sysids[i]): in leader mode FORMATION_FOLLOW of phase
-    `number` (reference 0 for the leader's absolute goal), else SET_POSITION_TARGET_LOCAL_NED."""
+    """One message per vehicle (robot i is vehicle members[i], a swarm-wide id): in leader mode
+    FORMATION_FOLLOW of phase `number` (reference 0 for the leader's absolute goal), else
+    SET_POSITION_TARGET_LOCAL_NED."""
     messages = []
-    for i, sysid in enumerate(sysids):
+    for i, member in enumerate(members):
+        sysid = network_of(member)[1]
         x, y = (float(v) for v in orders.target[i])
         if phase.kind == PhaseKind.LEADER:
             reference = orders.reference[i]
-            reference_system = sysids[reference] if reference >= 0 else 0
+            network, system = network_of(members[reference]) if reference >= 0 else (0, 0)
             messages.append(
                 dialect.MAVLink_formation_follow_message(
-                    sysid, VEHICLE_COMPID, number, reference_system, x, y
+                    sysid, VEHICLE_COMPID, number, system, x, y, network
                 )
             )
         else:

@@ -47,8 +47,10 @@ class Observer(Protocol):
         peer: SockAddr,
         raw: bytes,
         msg: MAVLinkMessage | None,
+        network: int = 0,
     ) -> None:
-        """Every frame received (msg None if the link dropped it) or sent: the Link's on_frame."""
+        """Every frame received (msg None if the link dropped it) or sent on the station's link
+        for `network` (`protocol.networks.Networks.set_frame_hook`)."""
 
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         """An event with JSON-ready data."""
@@ -71,7 +73,7 @@ class Observer(Protocol):
 class NullObserver:
     """Observes nothing."""
 
-    def frame(self, direction, time_s, peer, raw, msg) -> None:
+    def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
         pass
 
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
@@ -90,9 +92,9 @@ class Observers:
     def __init__(self, *observers: Observer) -> None:
         self._observers = observers
 
-    def frame(self, direction, time_s, peer, raw, msg) -> None:
+    def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
         for observer in self._observers:
-            observer.frame(direction, time_s, peer, raw, msg)
+            observer.frame(direction, time_s, peer, raw, msg, network)
 
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         for observer in self._observers:

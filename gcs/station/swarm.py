@@ -18,7 +18,14 @@ from enum import StrEnum
 import numpy as np
 
 from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, Origin, to_local
-from protocol.mavlink import MAVLinkMessage, StateFlag, dialect, is_vehicle_sysid
+from protocol.mavlink import (
+    MAVLinkMessage,
+    StateFlag,
+    dialect,
+    is_vehicle_sysid,
+    network_of,
+    vehicle_id,
+)
 
 REFUSED_UNKNOWN = "from an unknown system"
 REFUSED_NOT_FINITE = "not finite"
@@ -47,14 +54,15 @@ STOCK_AUTOPILOTS = {
 
 @dataclass
 class Tracked:
-    """One vehicle. state: its latest FORMATION_STATE; target: the (x, y) of its latest
+    """One vehicle, by swarm-wide id (`protocol.mavlink.vehicle_id`: its network and system id).
+    state: its latest FORMATION_STATE; target: the (x, y) of its latest
     POSITION_TARGET_LOCAL_NED, the setpoint it confirmed; found_s: when it was heard first since
     it was found (again); losses: how often it was lost; autopilot, custom_mode: its latest
     HEARTBEAT's, heard at beat_s; kind: who runs its rule (None: not known yet); local,
     geodetic: its latest LOCAL_POSITION_NED and GLOBAL_POSITION_INT as (x, y) in the station's
     local plane."""
 
-    sysid: int
+    id: int
     heard_s: float
     found_s: float
     armed: bool = False
@@ -70,6 +78,14 @@ class Tracked:
     kind: VehicleKind | None = None
     local: tuple[float, float] | None = None
     geodetic: tuple[float, float] | None = None
+
+    @property
+    def network(self) -> int:
+        return network_of(self.id)[0]
+
+    @property
+    def sysid(self) -> int:
+        return network_of(self.id)[1]
 
     @property
     def reported(self) -> tuple[float, float] | None:
@@ -119,29 +135,31 @@ def is_vehicle_heartbeat(msg: MAVLinkMessage) -> bool:
 
 
 class Swarm:
-    """The vehicles heard so far by system id; the station asks it and feeds it frames."""
+    """The vehicles heard so far by swarm-wide id; the station asks it and feeds it frames."""
 
     def __init__(self, origin: Origin = DEFAULT_ORIGIN) -> None:
         self.vehicles: dict[int, Tracked] = {}
         self.origin = origin
 
-    def heard(self, msg: MAVLinkMessage, now: float) -> tuple[str | None, Tracked | None]:
-        """Bookkeeping for one accepted frame, and the news: "found" for a vehicle's first
-        heartbeat, or its first frame after it was lost (its old state is then forgotten);
-        REFUSED_UNKNOWN or REFUSED_NOT_FINITE for a state it will not use, else None; with the
-        vehicle it came from, if known."""
-        sysid = msg.get_srcSystem()
-        vehicle = self.vehicles.get(sysid)
+    def heard(
+        self, msg: MAVLinkMessage, now: float, network: int = 0
+    ) -> tuple[str | None, Tracked | None]:
+        """Bookkeeping for one accepted frame (from `network`), and the news: "found" for a
+        vehicle's first heartbeat, or its first frame after it was lost (its old state, position
+        and kind are then forgotten); REFUSED_UNKNOWN or REFUSED_NOT_FINITE for a state it will
+        not use, else None; with the vehicle it came from, if known."""
+        key = vehicle_id(network, msg.get_srcSystem())
+        vehicle = self.vehicles.get(key)
         news = None
         if vehicle is None:
             if not is_vehicle_heartbeat(msg):
                 return (REFUSED_UNKNOWN if msg.get_type() == "FORMATION_STATE" else None), None
-            vehicle = self.vehicles[sysid] = Tracked(sysid, now, now)
+            vehicle = self.vehicles[key] = Tracked(key, now, now)
             news = "found"
         elif vehicle.lost:
             vehicle.lost, vehicle.found_s = False, now
             vehicle.state = vehicle.target = vehicle.seq = None
-            vehicle.local = vehicle.geodetic = None
+            vehicle.local = vehicle.geodetic = vehicle.kind = None
             news = "found"
         self._count_sequence(vehicle, msg.get_seq())
         vehicle.heard_s = now
@@ -169,10 +187,10 @@ class Swarm:
             vehicle.kind = VehicleKind.OWN_RULE
         return news, vehicle
 
-    def hosted(self, msg: MAVLinkMessage) -> Tracked:
-        """A message the station's model of a stock autopilot sent (`gcs.station.hosted`): its
-        FORMATION_STATE or setpoint echo, taken as the vehicle's own."""
-        vehicle = self.vehicles[msg.get_srcSystem()]
+    def hosted(self, key: int, msg: MAVLinkMessage) -> Tracked:
+        """A message the station's model of stock autopilot `key` sent (`gcs.station.hosted`):
+        its FORMATION_STATE or setpoint echo, taken as the vehicle's own."""
+        vehicle = self.vehicles[key]
         if msg.get_type() == "FORMATION_STATE":
             vehicle.state = msg
         else:
@@ -217,9 +235,9 @@ class Swarm:
         return lost
 
     def present(self) -> list[int]:
-        """System ids of the vehicles not lost, ascending."""
+        """Ids of the vehicles not lost, ascending."""
         return sorted(s for s, v in self.vehicles.items() if not v.lost)
 
-    def positions(self, sysids: list[int]) -> np.ndarray:
+    def positions(self, ids: list[int]) -> np.ndarray:
         """Reported positions (n, 2) of these vehicles, float32 values as float64."""
-        return np.array([self.vehicles[s].position for s in sysids], dtype=float)
+        return np.array([self.vehicles[s].position for s in ids], dtype=float)

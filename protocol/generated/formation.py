@@ -6564,22 +6564,22 @@ class MAVLink_formation_follow_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_FORMATION_FOLLOW
     msgname = "FORMATION_FOLLOW"
-    fieldnames = ["target_system", "target_component", "phase", "reference_system", "offset_x", "offset_y"]
-    ordered_fieldnames = ["offset_x", "offset_y", "phase", "target_system", "target_component", "reference_system"]
-    fieldtypes = ["uint8_t", "uint8_t", "uint16_t", "uint8_t", "float", "float"]
+    fieldnames = ["target_system", "target_component", "phase", "reference_system", "offset_x", "offset_y", "reference_network"]
+    ordered_fieldnames = ["offset_x", "offset_y", "phase", "target_system", "target_component", "reference_system", "reference_network"]
+    fieldtypes = ["uint8_t", "uint8_t", "uint16_t", "uint8_t", "float", "float", "uint8_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {}
     fieldunits_by_name: Dict[str, str] = {"offset_x": "m", "offset_y": "m"}
-    native_format = bytearray(b"<ffHBBB")
-    orders = [3, 4, 2, 5, 0, 1]
-    lengths = [1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<ffHBBBB")
+    orders = [3, 4, 2, 5, 0, 1, 6]
+    lengths = [1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0]
     crc_extra = 218
-    unpacker = struct.Struct("<ffHBBB")
+    unpacker = struct.Struct("<ffHBBBB")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, target_system: int, target_component: int, phase: int, reference_system: int, offset_x: float, offset_y: float):
+    def __init__(self, target_system: int, target_component: int, phase: int, reference_system: int, offset_x: float, offset_y: float, reference_network: int = 0):
         MAVLink_message.__init__(self, MAVLink_formation_follow_message.id, MAVLink_formation_follow_message.msgname)
         self._fieldnames = MAVLink_formation_follow_message.fieldnames
         self._instance_field = MAVLink_formation_follow_message.instance_field
@@ -6590,9 +6590,10 @@ class MAVLink_formation_follow_message(MAVLink_message):
         self.reference_system = reference_system
         self.offset_x = offset_x
         self.offset_y = offset_y
+        self.reference_network = reference_network
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.offset_x, self.offset_y, self.phase, self.target_system, self.target_component, self.reference_system), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.offset_x, self.offset_y, self.phase, self.target_system, self.target_component, self.reference_system, self.reference_network), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -6647,31 +6648,31 @@ setattr(MAVLink_formation_tick_message, "name", mavlink_msg_deprecated_name_prop
 class MAVLink_formation_state_message(MAVLink_message):
     """
     State of one vehicle for a time slot (vehicle to GCS, once per
-    slot, and again when its goal changes). The sender's system ID
-    identifies the vehicle. The GCS relays the frame's bytes unchanged
-    (source system ID and signature kept, as a MAVLink router does) to
-    the vehicles that sense this one: they take (next_x, next_y) as
-    its position for their next decision.
+    slot, and again when its goal changes). The sender's network and
+    system ID identify the vehicle. The GCS relays the frame's bytes
+    unchanged (source system ID and signature kept, as a MAVLink
+    router does) to the vehicles that sense this one: they take
+    (next_x, next_y) as its position for their next decision.
     """
 
     id = MAVLINK_MSG_ID_FORMATION_STATE
     msgname = "FORMATION_STATE"
-    fieldnames = ["slot", "phase", "x", "y", "next_x", "next_y", "flags"]
-    ordered_fieldnames = ["slot", "x", "y", "next_x", "next_y", "phase", "flags"]
-    fieldtypes = ["uint32_t", "uint16_t", "float", "float", "float", "float", "uint8_t"]
+    fieldnames = ["slot", "phase", "x", "y", "next_x", "next_y", "flags", "network"]
+    ordered_fieldnames = ["slot", "x", "y", "next_x", "next_y", "phase", "flags", "network"]
+    fieldtypes = ["uint32_t", "uint16_t", "float", "float", "float", "float", "uint8_t", "uint8_t"]
     fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"flags": "FORMATION_STATE_FLAGS"}
     fieldunits_by_name: Dict[str, str] = {"x": "m", "y": "m", "next_x": "m", "next_y": "m"}
-    native_format = bytearray(b"<IffffHB")
-    orders = [0, 5, 1, 2, 3, 4, 6]
-    lengths = [1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<IffffHBB")
+    orders = [0, 5, 1, 2, 3, 4, 6, 7]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 14
-    unpacker = struct.Struct("<IffffHB")
+    unpacker = struct.Struct("<IffffHBB")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int):
+    def __init__(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int, network: int = 0):
         MAVLink_message.__init__(self, MAVLink_formation_state_message.id, MAVLink_formation_state_message.msgname)
         self._fieldnames = MAVLink_formation_state_message.fieldnames
         self._instance_field = MAVLink_formation_state_message.instance_field
@@ -6683,9 +6684,10 @@ class MAVLink_formation_state_message(MAVLink_message):
         self.next_x = next_x
         self.next_y = next_y
         self.flags = flags
+        self.network = network
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.slot, self.x, self.y, self.next_x, self.next_y, self.phase, self.flags), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.slot, self.x, self.y, self.next_x, self.next_y, self.phase, self.flags, self.network), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17375,7 +17377,7 @@ class MAVLink(object):
         m._header = MAVLink_header(msgId, incompat_flags, compat_flags, mlen, seq, srcSystem, srcComponent)
         return m
 
-    def formation_follow_encode(self, target_system: int, target_component: int, phase: int, reference_system: int, offset_x: float, offset_y: float) -> MAVLink_formation_follow_message:
+    def formation_follow_encode(self, target_system: int, target_component: int, phase: int, reference_system: int, offset_x: float, offset_y: float, reference_network: int = 0) -> MAVLink_formation_follow_message:
         """
         Goal of one vehicle for a formation phase (GCS to vehicle). The goal
         is the reference vehicle's current position plus the offset,
@@ -17394,11 +17396,12 @@ class MAVLink(object):
         reference_system          : System ID of the reference vehicle whose position plus the offset is the goal; 0 for no reference (the offset is an absolute local position). (type:uint8_t)
         offset_x                  : Goal offset from the reference vehicle along local x (absolute local x if reference_system is 0). [m] (type:float)
         offset_y                  : Goal offset from the reference vehicle along local y (absolute local y if reference_system is 0). [m] (type:float)
+        reference_network         : Network of the reference vehicle, where a ground station serves several MAVLink networks (one UDP endpoint each): the reference is system reference_system of that network. 0 for the first network, the only one of a swarm of up to 250. (type:uint8_t)
 
         """
-        return MAVLink_formation_follow_message(target_system, target_component, phase, reference_system, offset_x, offset_y)
+        return MAVLink_formation_follow_message(target_system, target_component, phase, reference_system, offset_x, offset_y, reference_network)
 
-    def formation_follow_send(self, target_system: int, target_component: int, phase: int, reference_system: int, offset_x: float, offset_y: float, force_mavlink1: bool = False) -> None:
+    def formation_follow_send(self, target_system: int, target_component: int, phase: int, reference_system: int, offset_x: float, offset_y: float, reference_network: int = 0, force_mavlink1: bool = False) -> None:
         """
         Goal of one vehicle for a formation phase (GCS to vehicle). The goal
         is the reference vehicle's current position plus the offset,
@@ -17417,9 +17420,10 @@ class MAVLink(object):
         reference_system          : System ID of the reference vehicle whose position plus the offset is the goal; 0 for no reference (the offset is an absolute local position). (type:uint8_t)
         offset_x                  : Goal offset from the reference vehicle along local x (absolute local x if reference_system is 0). [m] (type:float)
         offset_y                  : Goal offset from the reference vehicle along local y (absolute local y if reference_system is 0). [m] (type:float)
+        reference_network         : Network of the reference vehicle, where a ground station serves several MAVLink networks (one UDP endpoint each): the reference is system reference_system of that network. 0 for the first network, the only one of a swarm of up to 250. (type:uint8_t)
 
         """
-        self.send(self.formation_follow_encode(target_system, target_component, phase, reference_system, offset_x, offset_y), force_mavlink1=force_mavlink1)
+        self.send(self.formation_follow_encode(target_system, target_component, phase, reference_system, offset_x, offset_y, reference_network), force_mavlink1=force_mavlink1)
 
     def formation_tick_encode(self, slot: int, phase: int) -> MAVLink_formation_tick_message:
         """
@@ -17451,14 +17455,14 @@ class MAVLink(object):
         """
         self.send(self.formation_tick_encode(slot, phase), force_mavlink1=force_mavlink1)
 
-    def formation_state_encode(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int) -> MAVLink_formation_state_message:
+    def formation_state_encode(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int, network: int = 0) -> MAVLink_formation_state_message:
         """
         State of one vehicle for a time slot (vehicle to GCS, once per slot,
-        and again when its goal changes). The sender's system ID
-        identifies the vehicle. The GCS relays the frame's bytes
-        unchanged (source system ID and signature kept, as a MAVLink
-        router does) to the vehicles that sense this one: they take
-        (next_x, next_y) as its position for their next decision.
+        and again when its goal changes). The sender's network and
+        system ID identify the vehicle. The GCS relays the frame's
+        bytes unchanged (source system ID and signature kept, as a
+        MAVLink router does) to the vehicles that sense this one: they
+        take (next_x, next_y) as its position for their next decision.
 
         slot                      : Time slot k this state belongs to: the vehicle is at (x, y) at the start of slot k. (type:uint32_t)
         phase                     : Phase of the FORMATION_FOLLOW goal the vehicle pursues (0 if none, or if its goal came from SET_POSITION_TARGET_LOCAL_NED); doubles as the acknowledgement of FORMATION_FOLLOW. (type:uint16_t)
@@ -17467,18 +17471,19 @@ class MAVLink(object):
         next_x                    : Position along local x at the start of slot k + 1: x plus the move decided for slot k (equal to x while PENDING or when not moving). [m] (type:float)
         next_y                    : Position along local y at the start of slot k + 1: y plus the move decided for slot k (equal to y while PENDING or when not moving). [m] (type:float)
         flags                     : Status bits. (type:uint8_t, values:FORMATION_STATE_FLAGS)
+        network                   : Network of the sender, where a ground station serves several MAVLink networks and relays states between them: the vehicle is (network, source system ID). 0 for the first network, the only one of a swarm of up to 250. (type:uint8_t)
 
         """
-        return MAVLink_formation_state_message(slot, phase, x, y, next_x, next_y, flags)
+        return MAVLink_formation_state_message(slot, phase, x, y, next_x, next_y, flags, network)
 
-    def formation_state_send(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int, force_mavlink1: bool = False) -> None:
+    def formation_state_send(self, slot: int, phase: int, x: float, y: float, next_x: float, next_y: float, flags: int, network: int = 0, force_mavlink1: bool = False) -> None:
         """
         State of one vehicle for a time slot (vehicle to GCS, once per slot,
-        and again when its goal changes). The sender's system ID
-        identifies the vehicle. The GCS relays the frame's bytes
-        unchanged (source system ID and signature kept, as a MAVLink
-        router does) to the vehicles that sense this one: they take
-        (next_x, next_y) as its position for their next decision.
+        and again when its goal changes). The sender's network and
+        system ID identify the vehicle. The GCS relays the frame's
+        bytes unchanged (source system ID and signature kept, as a
+        MAVLink router does) to the vehicles that sense this one: they
+        take (next_x, next_y) as its position for their next decision.
 
         slot                      : Time slot k this state belongs to: the vehicle is at (x, y) at the start of slot k. (type:uint32_t)
         phase                     : Phase of the FORMATION_FOLLOW goal the vehicle pursues (0 if none, or if its goal came from SET_POSITION_TARGET_LOCAL_NED); doubles as the acknowledgement of FORMATION_FOLLOW. (type:uint16_t)
@@ -17487,9 +17492,10 @@ class MAVLink(object):
         next_x                    : Position along local x at the start of slot k + 1: x plus the move decided for slot k (equal to x while PENDING or when not moving). [m] (type:float)
         next_y                    : Position along local y at the start of slot k + 1: y plus the move decided for slot k (equal to y while PENDING or when not moving). [m] (type:float)
         flags                     : Status bits. (type:uint8_t, values:FORMATION_STATE_FLAGS)
+        network                   : Network of the sender, where a ground station serves several MAVLink networks and relays states between them: the vehicle is (network, source system ID). 0 for the first network, the only one of a swarm of up to 250. (type:uint8_t)
 
         """
-        self.send(self.formation_state_encode(slot, phase, x, y, next_x, next_y, flags), force_mavlink1=force_mavlink1)
+        self.send(self.formation_state_encode(slot, phase, x, y, next_x, next_y, flags, network), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """
