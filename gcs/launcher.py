@@ -64,8 +64,11 @@ class LaunchConfig:
     max_speed: float | None = None
 
     def __post_init__(self) -> None:
+        spread(self.station.vehicles, self.per_process)  # FormationError if it cannot
+        self._check_plain()
+
+    def _check_plain(self) -> None:
         n = self.station.vehicles
-        spread(n, self.per_process)  # FormationError if it cannot
         if not 0 <= self.plain <= n:
             raise FormationError(
                 f"--plain must be between 0 and the {n} vehicles, got {self.plain}"
@@ -134,7 +137,9 @@ def vehicles_command(
         *rule_arguments(station.sim.rule),
     ]  # fmt: skip
     if sysids[0] >= config.first_plain:
-        speed = config.max_speed or station.sim.rule.u_max * station.slot_rate
+        speed = config.max_speed
+        if speed is None:
+            speed = station.sim.rule.u_max * station.slot_rate
         command += ["--plain", f"--max-speed={speed!r}"]
         if config.autopilot is not None:
             command.append(f"--autopilot={config.autopilot}")

@@ -1,5 +1,6 @@
 """`formation launch`: a whole scenario with real processes, its outputs, and that every child
-it started is stopped, also on Ctrl-C and when a child dies."""
+it started is stopped, also on Ctrl-C and when a child dies; a mixed swarm and one of plain
+autopilots only, around a given origin."""
 
 from __future__ import annotations
 
@@ -14,8 +15,11 @@ import pytest
 from harness import TIMEOUT_S
 
 from gcs.commands.results import COLUMNS
+from gcs.launcher import by_kind, spread
 from gcs.recording.reader import read_recording
 from gcs.report import REPORT_NAMES
+from protocol.geodetic import DEGREES_E7, Origin, to_local
+from protocol.mavlink import dialect
 
 PHASE_KEYS = {"name", "wall_s", "vehicles", "interrupted", *REPORT_NAMES}
 
@@ -149,3 +153,74 @@ def test_a_vehicle_that_dies_is_reported_and_the_others_finish_without_it(spawn,
     assert [row[1] for row in rows][:3] == ["vehicle_exited", "vehicle_lost", "replanned"]
     assert any(line.startswith("link counters: ") for line in replay.stdout.lines)
     assert plot.stat().st_size > 0
+
+
+def command_line(pid: int) -> list[str]:
+    return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+
+
+def test_a_mixed_swarm_two_of_six_plain_flies_the_paper_scenario_without_collision(spawn, tmp_path):
+    launch = spawn("launch", "--vehicles=6", "--plain=2", "--slot-rate=10", "--json")
+    groups = by_kind(spread(6), 5)
+    commands = [command_line(pid) for pid in vehicle_pids(launch.pid, len(groups))]
+    plain = sorted(
+        int(a.partition("=")[2]) for c in commands if "--plain" in c for a in c
+        if a.startswith("--first-sysid=")
+    )  # fmt: skip
+    assert plain == [g.start for g in groups if g.start >= 5]
+    assert launch.wait(timeout=180) == 0, "\n".join(launch.stderr.lines)
+    result = json.loads(launch.stdout.lines[-1])
+    assert [p["name"] for p in result["phases"]] == [
+        "square (leader)",
+        "circle (center)",
+        "triangle (center)",
+        "approach",
+        "circle (center)",
+    ]
+    for phase in result["phases"]:
+        assert set(phase) == PHASE_KEYS and phase["vehicles"] == 6
+        assert phase["reached"] and phase["collisions"] == 0, phase
+    events = read_recording(tmp_path / result["log"]).events
+    kinds = {e.data["sysid"]: e.data["kind"] for e in events if e.kind == "vehicle_kind"}
+    assert kinds == {5: "px4", 6: "px4"}
+    hosting = [line for line in launch.stderr.lines if "hosting its rule" in line]
+    assert hosting == [
+        f"formation launch: vehicle {k} is a stock px4 autopilot: hosting its rule" for k in (5, 6)
+    ]
+
+
+def received(frames: list, kind: str) -> list:
+    """The messages of this type the station received, in order."""
+    messages = []
+    for frame in frames:
+        if not frame.tx and not frame.dropped:
+            msg = dialect.MAVLink(None).parse_char(frame.data)
+            if msg is not None and msg.get_type() == kind:
+                messages.append(msg)
+    return messages
+
+
+def test_plain_vehicles_only_fly_a_scenario_around_the_origin_given(spawn, tmp_path):
+    scenario = tmp_path / "two.json"
+    steps = [{"formation": "circle"}, {"formation": "line", "mode": "leader"}]
+    scenario.write_text(json.dumps({"vehicles": 4, "area": 10000, "steps": steps}))
+    cape_town = Origin(-33.9, 18.4, 12.0)
+    launch = spawn(
+        "launch", f"--scenario={scenario}", "--plain=4", "--autopilot=ardupilot",
+        "--origin=-33.9,18.4,12", "--json",
+    )  # fmt: skip
+    assert launch.wait(timeout=180) == 0, "\n".join(launch.stderr.lines)
+    result = json.loads(launch.stdout.lines[-1])
+    assert [p["name"] for p in result["phases"]] == ["circle (center)", "line (leader)"]
+    assert all(p["reached"] and p["collisions"] == 0 for p in result["phases"])
+    recording = read_recording(tmp_path / result["log"])
+    kinds = {e.data["sysid"]: e.data["kind"] for e in recording.events if e.kind == "vehicle_kind"}
+    assert kinds == dict.fromkeys(range(1, 5), "ardupilot")
+    # Each GLOBAL_POSITION_INT is its LOCAL_POSITION_NED (sent just before) around Cape Town.
+    local = {m.get_srcSystem(): m for m in received(recording.frames, "LOCAL_POSITION_NED")}
+    last = {m.get_srcSystem(): m for m in received(recording.frames, "GLOBAL_POSITION_INT")}
+    assert sorted(last) == [1, 2, 3, 4]
+    for sysid, fix in last.items():
+        north, east, _ = to_local(cape_town, fix.lat / DEGREES_E7, fix.lon / DEGREES_E7)
+        assert abs(north - local[sysid].x) < 0.05 and abs(east - local[sysid].y) < 0.05
+        assert fix.alt == 12_000
