@@ -25,6 +25,7 @@ from gcs.recording.decoded import Decoder
 from gcs.recording.wire import DROPPED, RAW_TOPIC, RawFrame, parse_entries
 from gcs.report import REPORT_NAMES
 from gcs.station.observer import EventKind
+from protocol.geodetic import Origin, to_local
 from protocol.mavlink import dialect
 
 ROOT = Path(__file__).parents[1]
@@ -128,6 +129,28 @@ def test_a_malformed_frame_is_served_raw_as_dropped_and_never_decoded(live):
     assert [s["pose"]["position"]["x"] for s in vehicles["spheres"]] == [1.0]
 
 
+def test_each_vehicle_gets_a_location_channel_with_its_first_scene():
+    origin = Origin(60.0, -150.0, 30.0)
+    live = LiveView("127.0.0.1", 0, origin=origin)
+    try:
+        live.scene(time.time(), {4: (10.0, -20.0)}, {}, [], {})
+        with watching(live, ["/vehicle/4/location"]) as client:
+            channel = client.channels["/vehicle/4/location"]
+            assert (channel["schemaName"], channel["encoding"]) == ("foxglove.LocationFix", "json")
+            now = time.time()
+            live.scene(now, {4: (12.5, -20.0), 300: (0.0, 0.0)}, {}, [], {})
+            message = client.receive(WAIT_S)
+            client.wait_for(["/vehicle/300/location"])  # a newcomer is advertised
+    finally:
+        live.close()
+    assert message is not None and message.topic == "/vehicle/4/location"
+    assert message.log_time == int(now * 1e9)
+    fix = message.json()
+    north, east, _ = to_local(origin, fix["latitude"], fix["longitude"])
+    assert abs(north - 12.5) < 1e-6 and abs(east + 20.0) < 1e-6
+    assert fix["altitude"] == 30.0 and fix["frame_id"] == "vehicle/4"
+
+
 # -- the layout -------------------------------------------------------------------------------
 
 
@@ -142,7 +165,14 @@ def test_the_layout_shows_what_the_live_view_serves():
     panels = layout["configById"]
     assert sorted(panel_ids(layout["layout"])) == sorted(panels)
     kinds = {panel_id.split("!")[0] for panel_id in panels}
-    assert kinds == {"3D", "Plot", "RosOut"}
+    assert kinds == {"3D", "Plot", "RosOut", "map"}
+    # The Map panel shows every foxglove.LocationFix topic, each in its own colour; these are
+    # the fields of its config (foxglove/studio, panels/Map/config.ts).
+    assert panels["map!swarm"].keys() <= {
+        "foxglovePanelTitle", "center", "customTileUrl", "disabledTopics", "followTopic",
+        "layer", "topicColors", "zoomLevel", "maxNativeZoom",
+    }  # fmt: skip
+    assert panels["map!swarm"]["disabledTopics"] == [] and panels["map!swarm"]["layer"] == "map"
     scene = panels["3D!formation"]
     assert list(scene["topics"]) == ["/scene"] and scene["followTf"] == "formation"
     assert panels["RosOut!events"]["topicToRender"] == "/log"
@@ -188,7 +218,7 @@ def served(messages: list[Message]) -> dict[str, Counter]:
 @pytest.mark.process
 def test_launch_serves_the_scene_telemetry_and_events_as_the_vehicles_fly(spawn, tmp_path):
     launch = spawn("launch", "--vehicles=4", "--slot-rate=20", "--live", "127.0.0.1:0", "--json")
-    topics = ["/scene", "/log", "/mavlink/1/FORMATION_STATE"]
+    topics = ["/scene", "/log", "/mavlink/1/FORMATION_STATE", "/vehicle/1/location"]
     with FoxgloveClient(served_at(launch)) as client:
         client.follow = topics.__contains__
         client.wait_for(["/scene", "/log"])
@@ -205,6 +235,10 @@ def test_launch_serves_the_scene_telemetry_and_events_as_the_vehicles_fly(spawn,
     assert sum(line.startswith("phase_finished") for line in lines) == 5
     states = [m.json() for m in by_topic["/mavlink/1/FORMATION_STATE"]]
     assert {s["header"]["system_id"] for s in states} == {1} and len(states) > 50
+    fixes = by_topic["/vehicle/1/location"]  # from its first scene on, once subscribed
+    scene_times = [m.log_time for m in by_topic["/scene"]]
+    assert [m.log_time for m in fixes] == scene_times[len(scene_times) - len(fixes) :]
+    assert fixes[0].json()["frame_id"] == "vehicle/1"
     log = tmp_path / json.loads(launch.stdout.lines[-1])["log"]
     file = recorded(log, set(topics))
     assert all(got <= file[topic] for topic, got in served(messages).items())  # the same bytes

@@ -1,14 +1,20 @@
-"""A real ground-station process records its run: finished after SIGTERM, readable after SIGKILL."""
+"""A real ground-station process records its run: finished after SIGTERM, readable after
+SIGKILL; each vehicle located around the station's origin."""
 
 from __future__ import annotations
 
+import json
+import math
 import signal
 import time
 
 import pytest
 from harness import gcs_port, vehicle_args
+from test_recording import messages
 
+from gcs.recording.channels import location_topic
 from gcs.recording.reader import read_recording
+from protocol.geodetic import Origin, to_local
 
 pytestmark = pytest.mark.process
 
@@ -52,3 +58,39 @@ def test_a_killed_gcs_leaves_all_but_its_last_moments(spawn, tmp_path):
     assert kinds.count("vehicle_found") == 2 and "phase_started" in kinds
     assert recording.frames
     assert killed_at_ns - recording.end_ns < 1_000_000_000
+
+
+def test_the_scene_gives_every_vehicle_a_location_fix_around_the_stations_origin(spawn, tmp_path):
+    """Own-rule vehicles and a stock autopilot on one origin: each vehicle's LocationFix is the
+    position the station knew (to 1e-6 m), and where the vehicle's own GPS says it is."""
+    log, origin, where = tmp_path / "run.mcap", Origin(-33.9, 18.4, 12.0), "--origin=-33.9,18.4,12"
+    gcs = spawn(
+        "gcs", "--listen=udpin:127.0.0.1:0", "--vehicles=3", "--formation=line", where,
+        f"--log={log}", "--json",
+    )  # fmt: skip
+    port = gcs_port(gcs)
+    for sysid, kind in ((1, []), (2, []), (3, ["--plain", "--max-speed=40"])):
+        spawn(*vehicle_args(sysid, port, "--vehicles=3", where, *kind))
+    assert gcs.wait(timeout=120) == 0, "\n".join(gcs.stderr.lines)
+    recording = read_recording(log)
+    assert recording.origin == origin
+    known = {
+        (location_topic(s), scene.time_ns): p for scene in recording.scenes
+        for s, p in scene.positions.items()
+    }  # fmt: skip
+    fixes = messages(log, [location_topic(s) for s in (1, 2, 3, 4)])
+    assert {channel.topic for _, channel, _ in fixes} == {location_topic(s) for s in (1, 2, 3)}
+    assert len(fixes) == len(known)  # one per vehicle per scene
+    for _, channel, message in fixes:
+        fix = json.loads(message.data)
+        north, east, _ = to_local(origin, fix["latitude"], fix["longitude"])
+        x, y = known[channel.topic, message.log_time]
+        assert math.hypot(north - x, east - y) < 1e-6
+        assert math.hypot(north, east) < 1000.0 and fix["altitude"] == origin.altitude
+    for s in (1, 2, 3):
+        fix = json.loads(messages(log, [location_topic(s)])[-1][2].data)
+        said = json.loads(messages(log, [f"/mavlink/{s}/GLOBAL_POSITION_INT"])[-1][2].data)
+        north, east, _ = to_local(origin, said["lat"] / 1e7, said["lon"] / 1e7)
+        x, y, _ = to_local(origin, fix["latitude"], fix["longitude"])
+        # At rest once the run is over; GLOBAL_POSITION_INT's 1e-7 degrees are 1.1 cm.
+        assert math.hypot(north - x, east - y) < 0.1

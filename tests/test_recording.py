@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -14,14 +15,16 @@ from gcs.recording import foxglove, schemas
 from gcs.recording.decoded import Decoder
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder, log_path
-from gcs.recording.wire import RAW_TOPIC, parse_entries
+from gcs.recording.wire import RAW_TOPIC, SCENE_TOPIC, parse_entries
 from protocol.errors import FormationError
+from protocol.geodetic import Origin, to_local
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
 
 SYSIDS = (1, 2, 3)
 SLOTS = 6
+ORIGIN = Origin(-33.9, 18.4, 12.0)
 GARBAGE = b"\xfd\x05not a frame at all"
 SCENE_ENTITY_FIELDS = {
     "timestamp",
@@ -66,6 +69,7 @@ def fly(path: Path) -> Run:
         parameters={"vehicles": 3, "radius": 2.5},
         seed=5,
         link="udpin:hub",
+        origin=ORIGIN,
     )
     seen: list[tuple] = []
 
@@ -95,7 +99,7 @@ def fly(path: Path) -> Run:
             for r in poll_until(hub, lambda got: len(got) >= len(SYSIDS)):
                 hub.forward(r.msg)
             hub.broadcast(dialect.MAVLink_formation_tick_message(k, 1))
-            positions = {s: (float(s), float(k)) for s in SYSIDS}
+            positions = {s: (100.0 * s + 0.125, -40.0 * k) for s in SYSIDS}
             goals = {s: (float(s), -float(s)) for s in SYSIDS}
             recorder.scene(time.time(), positions, goals, list(goals.values()), {2: 1, 3: 1})
         report = {"name": "form", "phase": 1, "practical_cost": 4.5, "min_separation": float("inf")}
@@ -152,6 +156,7 @@ def test_the_summary_section_indexes_every_channel(run: Run) -> None:
     }
     assert 0 < counts[RAW_TOPIC] < len(run.seen)  # several frames per raw message
     assert counts["/scene"] == counts["/formation/scene"] == SLOTS
+    assert all(counts[f"/vehicle/{s}/location"] == SLOTS for s in SYSIDS)
     assert counts["/events"] == counts["/log"] == 3
 
 
@@ -273,7 +278,7 @@ def test_the_3d_scene_is_a_foxglove_scene_update(run: Run) -> None:
     centres = [
         (p["pose"]["position"]["x"], p["pose"]["position"]["y"]) for p in vehicles["spheres"]
     ]
-    assert centres == [(float(s), float(SLOTS - 1)) for s in SYSIDS]
+    assert centres == [(100.0 * s + 0.125, -40.0 * (SLOTS - 1)) for s in SYSIDS]
     assert [t["text"] for t in vehicles["texts"]] == ["1", "2", "3"]
     (lines,) = entities["references"]["lines"]
     assert lines["type"] == 2 and len(lines["points"]) == 4  # LINE_LIST: 2 -> 1, 3 -> 1
@@ -281,6 +286,44 @@ def test_the_3d_scene_is_a_foxglove_scene_update(run: Run) -> None:
     assert len(assignment["points"]) == 2 * len(SYSIDS)
     compact = json.loads(messages(run.path, ["/formation/scene"])[-1][2].data)
     assert compact["references"] == [{"system": 2, "reference": 1}, {"system": 3, "reference": 1}]
+
+
+def test_each_vehicle_has_a_location_fix_per_scene_that_converts_back_to_its_position(
+    run: Run,
+) -> None:
+    compact = {m.log_time: json.loads(m.data) for _, _, m in messages(run.path, [SCENE_TOPIC])}
+    for s in SYSIDS:
+        fixes = messages(run.path, [f"/vehicle/{s}/location"])
+        assert len(fixes) == SLOTS
+        schema, channel, _ = fixes[0]
+        assert (schema.name, schema.encoding, channel.message_encoding) == (
+            "foxglove.LocationFix",
+            "jsonschema",
+            "json",
+        )
+        assert json.loads(schema.data) == foxglove.LOCATION_FIX_SCHEMA
+        for _, _, message in fixes:
+            fix = json.loads(message.data)
+            assert fix.keys() == json.loads(schema.data)["properties"].keys()
+            assert fix["frame_id"] == f"vehicle/{s}" and fix["altitude"] == ORIGIN.altitude
+            assert fix["timestamp"]["sec"] * 10**9 + fix["timestamp"]["nsec"] == message.log_time
+            assert fix["position_covariance_type"] == 0  # UNKNOWN
+            (known,) = [p for p in compact[message.log_time]["positions"] if p["system"] == s]
+            north, east, _ = to_local(ORIGIN, fix["latitude"], fix["longitude"])
+            assert np.hypot(north - known["x"], east - known["y"]) < 1e-6
+            assert abs(fix["latitude"] - ORIGIN.latitude) < 0.01  # 1.1 km
+            assert abs(fix["longitude"] - ORIGIN.longitude) < 0.01
+
+
+def test_a_scene_may_name_vehicles_beyond_mavlink_system_ids(tmp_path: Path) -> None:
+    path = tmp_path / "wide.mcap"
+    with Recorder(path) as recorder:
+        recorder.scene(time.time(), {7: (1.0, 2.0), 1000: (3.0, 4.0)}, {1000: (0.0, 0.0)}, [], {})
+    assert read_recording(path).scenes[0].positions == {7: (1.0, 2.0), 1000: (3.0, 4.0)}
+    ((_, _, message),) = messages(path, ["/vehicle/1000/location"])
+    assert json.loads(message.data)["frame_id"] == "vehicle/1000"
+    system = schemas.SCENE["properties"]["positions"]["items"]["properties"]["system"]
+    assert system["minimum"] == 0 and "maximum" not in system
 
 
 def test_events_and_their_log_lines(run: Run) -> None:
@@ -299,6 +342,8 @@ def test_metadata_names_the_run_and_the_dialect(run: Run) -> None:
     assert meta["command_line"] == "formation fly --seed 5"
     assert json.loads(meta["parameters"]) == {"vehicles": 3, "radius": 2.5}
     assert meta["seed"] == "5" and meta["dialect"] == "formation"
+    assert meta["origin"] == "-33.9,18.4,12.0"
+    assert read_recording(run.path).origin == ORIGIN
     assert meta["pymavlink_version"] == "2.4.50" and meta["formation_gcs_version"]
     xml = Path(dialect.__file__).parents[1] / "formation.xml"
     assert meta["dialect_xml_sha256"] == hashlib.sha256(xml.read_bytes()).hexdigest()

@@ -122,7 +122,11 @@ def open_recorder(args: argparse.Namespace, link: str) -> Recorder | None:
         return None
     parameters = {k: v for k, v in vars(args).items() if k not in ("run", "signing_key")}
     recorder = Recorder(
-        args.log or log_path(), parameters=parameters, seed=getattr(args, "seed", None), link=link
+        args.log or log_path(),
+        parameters=parameters,
+        seed=getattr(args, "seed", None),
+        link=link,
+        origin=getattr(args, "origin", DEFAULT_ORIGIN),
     )
     finish_on_signals(recorder)
     return recorder

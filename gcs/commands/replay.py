@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     shown = window(recording, args.start, args.end)
-    live = start_live(args, shown.frames) if args.live else None
+    live = start_live(args, shown) if args.live else None
     low, high = bounds(recording, args.start, args.end)
     traffic = [f for f in export.originals(recording.frames) if low <= f.time_ns <= high]
     spans = phases(recording.events)

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 from gcs.station.observer import NullObserver, Observer
+from protocol.geodetic import DEFAULT_ORIGIN
 
 if TYPE_CHECKING:
     from gcs.live.server import LiveView
-    from gcs.recording.wire import RawFrame
+    from gcs.recording.reader import Recording
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -43,12 +43,18 @@ def add_live_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def start_live(args: argparse.Namespace, frames: Iterable[RawFrame] = ()) -> LiveView:
-    """The LiveView --live asks for, with the channels of frames (a recording's) made at once,
-    announced on stderr (FormationError if it cannot listen)."""
+def start_live(args: argparse.Namespace, recording: Recording | None = None) -> LiveView:
+    """The LiveView --live asks for, announced on stderr (FormationError if it cannot listen):
+    for a recording, with its channels made at once and its origin; else around --origin."""
     from gcs.live.server import LiveView  # only with --live: the SDK starts a runtime of its own
 
-    live = LiveView(*args.live, frames)
+    if recording is None:
+        live = LiveView(*args.live, origin=getattr(args, "origin", DEFAULT_ORIGIN))
+    else:
+        vehicles = {vehicle for scene in recording.scenes for vehicle in scene.positions}
+        live = LiveView(
+            *args.live, recording.frames, origin=recording.origin, vehicles=sorted(vehicles)
+        )
     print(
         f"formation {args.command}: serving Foxglove at {live.url} (Open connection there)",
         file=sys.stderr,

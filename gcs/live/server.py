@@ -2,10 +2,11 @@
 Foxglove WebSocket protocol (foxglove-sdk's server), while the station flies.
 
 The channels are the recording's (docs/recording.md), their messages the same bytes: the raw
-frames, each system's decoded messages, events and their log lines, the scene as data and for
-the 3D panel. Serving costs the station little: a message is encoded only for a channel a
-client subscribes to (Foxglove subscribes to what its panels show), so a frame is decoded only
-if its decoded channel is watched, and the SDK sends from threads of its own."""
+frames, each system's decoded messages, events and their log lines, the scene as data, for the
+3D panel and as each vehicle's location for the map. Serving costs the station little: a
+message is encoded only for a channel a client subscribes to (Foxglove subscribes to what its
+panels show), so a frame is decoded only if its decoded channel is watched, and the SDK sends
+from threads of its own."""
 
 from __future__ import annotations
 
@@ -19,7 +20,15 @@ import foxglove
 from foxglove.websocket import ServerListener
 
 from gcs.recording import schemas
-from gcs.recording.channels import SCHEMAS, encode, event_messages, scene_messages
+from gcs.recording.channels import (
+    SCHEMAS,
+    encode,
+    event_messages,
+    location_messages,
+    location_topic,
+    scene_messages,
+    schema_of,
+)
 from gcs.recording.decoded import Decoder, Originals, topic
 from gcs.recording.metadata import jsonable
 from gcs.recording.recorder import FLUSH_BYTES, FLUSH_S
@@ -37,6 +46,7 @@ from gcs.recording.wire import (
 )
 from protocol.address import SockAddr
 from protocol.errors import FormationError
+from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, dialect
 
 Point = tuple[float, float]
@@ -51,13 +61,24 @@ _OS_ERROR = re.compile(r"\s*\(os error \d+\)$")
 class LiveView:
     """Serves on host:port (0: any free port; FormationError if it cannot listen there). The
     station calls the Observer methods (times in seconds); a replay calls the ``*_at`` methods,
-    which take the recording's times in ns so that it serves the recorded messages exactly."""
+    which take the recording's times in ns so that it serves the recorded messages exactly.
+    origin: the station's, around which the vehicles' locations are given."""
 
-    def __init__(self, host: str, port: int, frames: Iterable[RawFrame] = ()) -> None:
-        """frames: a recording's, whose decoded channels are made before the server starts, so
-        that a client sees every topic from the start."""
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        frames: Iterable[RawFrame] = (),
+        *,
+        origin: Origin = DEFAULT_ORIGIN,
+        vehicles: Iterable[int] = (),
+    ) -> None:
+        """frames and vehicles: a recording's, whose decoded and location channels are made
+        before the server starts, so that a client sees every topic from the start."""
         self._context = foxglove.Context()
-        self._json = {name: self._json_channel(name, schema) for name, schema in SCHEMAS.items()}
+        self._origin = origin
+        self._json = {name: self._json_channel(name) for name in SCHEMAS}
+        self._locations: dict[int, foxglove.Channel] = {}
         self._raw = foxglove.Channel(
             RAW_TOPIC,
             message_encoding=RAW_ENCODING,
@@ -74,6 +95,8 @@ class LiveView:
             if not frame.dropped:
                 self._decoded_channel(frame.data)
         self._subscriptions = _Subscriptions({channel.id() for channel in self._json.values()})
+        for vehicle in vehicles:
+            self._location_channel(vehicle)
         try:
             self._server = foxglove.start_server(
                 name=NAME,
@@ -171,11 +194,16 @@ class LiveView:
         if self._json[SCENE_TOPIC].has_sinks() or self._json[SCENE_3D_TOPIC].has_sinks():
             for name, document in scene_messages(time_ns, positions, goals, slots, references):
                 self._log(name, time_ns, jsonable(document))
+        located = [self._location_channel(vehicle).has_sinks() for vehicle in positions]
+        if any(located):
+            for name, document in location_messages(time_ns, positions, self._origin):
+                self._log(name, time_ns, document)
 
     # -- channels ------------------------------------------------------------------------------
 
-    def _json_channel(self, name: str, schema: dict) -> foxglove.Channel:
-        """A JSON channel with the jsonschema the recording gives it."""
+    def _json_channel(self, name: str, schema: dict | None = None) -> foxglove.Channel:
+        """A JSON channel with the jsonschema the recording gives it (schema_of's unless told)."""
+        schema = schema or schema_of(name)
         return foxglove.Channel(
             name,
             message_encoding="json",
@@ -201,6 +229,16 @@ class LiveView:
         if cls is None:
             return None
         return self._json_channel(topic(system_id, cls.msgname), schemas.message_schema(cls))
+
+    def _location_channel(self, vehicle: int) -> foxglove.Channel:
+        """A vehicle's location channel, made (and counted as one of events and scenes) the
+        first time."""
+        channel = self._locations.get(vehicle)
+        if channel is None:
+            topic_ = location_topic(vehicle)
+            channel = self._locations[vehicle] = self._json[topic_] = self._json_channel(topic_)
+            self._subscriptions.add_json_channel(channel.id())
+        return channel
 
     def _log(self, name: str, time_ns: int, document: object) -> None:
         channel = self._json[name]
@@ -243,13 +281,22 @@ class _Subscriptions(ServerListener):
     def on_unsubscribe(self, client, channel) -> None:
         self._change(channel.id, -1)
 
+    def add_json_channel(self, channel_id: int) -> None:
+        """One more channel of events and scenes (a client may have subscribed already)."""
+        with self.changed:
+            self._json_channels.add(channel_id)
+            self._recount()
+
     def _change(self, channel_id: int, change: int) -> None:
         with self.changed:
             self._held[channel_id] += change
             self._held = +self._held  # drops channels no longer held
-            self.count = self._held.total()
-            self.frames_watched = any(c not in self._json_channels for c in self._held)
-            self.changed.notify_all()
+            self._recount()
+
+    def _recount(self) -> None:
+        self.count = self._held.total()
+        self.frames_watched = any(c not in self._json_channels for c in self._held)
+        self.changed.notify_all()
 
 
 def _reason(exc: RuntimeError) -> str:

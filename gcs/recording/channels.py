@@ -6,8 +6,11 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from gcs.recording import foxglove, schemas
 from gcs.recording.wire import EVENTS_TOPIC, LOG_TOPIC, SCENE_3D_TOPIC, SCENE_TOPIC
+from protocol.geodetic import Origin, to_geodetic
 
 Point = tuple[float, float]
 Message = tuple[str, object]
@@ -19,7 +22,19 @@ SCHEMAS = {
     SCENE_TOPIC: schemas.SCENE,
     SCENE_3D_TOPIC: foxglove.SCENE_UPDATE_SCHEMA,
 }
-"""The jsonschema (its title names it) of every channel an event or a scene goes to."""
+"""The jsonschema (its title names it) of every channel an event or a scene goes to, but for
+the vehicles' locations."""
+
+
+def location_topic(vehicle: int) -> str:
+    """A vehicle's foxglove.LocationFix channel: one each, since Foxglove's Map panel colours
+    its points by topic."""
+    return f"/vehicle/{vehicle}/location"
+
+
+def schema_of(topic: str) -> dict:
+    """The jsonschema of a channel an event or a scene goes to (SCHEMAS', else a location's)."""
+    return SCHEMAS.get(topic, foxglove.LOCATION_FIX_SCHEMA)
 
 
 def encode(document: object) -> bytes:
@@ -51,3 +66,19 @@ def scene_messages(
     }
     update = foxglove.scene_update(time_ns, positions, goals, slots, references)
     return [(SCENE_TOPIC, compact), (SCENE_3D_TOPIC, update)]
+
+
+def location_messages(
+    time_ns: int, positions: Mapping[int, Point], origin: Origin
+) -> list[Message]:
+    """Each vehicle's position as a foxglove.LocationFix on its own topic: latitude and
+    longitude around the station's origin (protocol.geodetic), at the origin's altitude."""
+    if not positions:
+        return []
+    north, east = np.array(list(positions.values()), dtype=float).T
+    latitude, longitude, altitude = to_geodetic(origin, north, east, np.zeros_like(north))
+    geodetic = zip(positions, latitude.tolist(), longitude.tolist(), altitude.tolist(), strict=True)
+    return [
+        (location_topic(s), foxglove.location_fix(time_ns, f"vehicle/{s}", lat, lon, alt))
+        for s, lat, lon, alt in geodetic
+    ]

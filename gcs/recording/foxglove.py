@@ -1,12 +1,14 @@
-"""Foxglove's well-known schemas, in JSON: the 3D scene (foxglove.SceneUpdate) and log lines
-(foxglove.Log). Field names follow github.com/foxglove/schemas; the jsonschemas written to the
-file describe only the parts used here (Foxglove knows these schemas by name)."""
+"""Foxglove's well-known schemas, in JSON: the 3D scene (foxglove.SceneUpdate), the map
+(foxglove.LocationFix) and log lines (foxglove.Log). Field names follow
+github.com/foxglove/schemas; the jsonschemas written to the file describe only the parts used
+here (Foxglove knows these schemas by name)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
+LOCATION_FIX = "foxglove.LocationFix"
 LOG = "foxglove.Log"
 FRAME_ID = "formation"
 """The scene's one frame: the shared local frame's x and y as they are, z = 0 (seen from above,
@@ -118,6 +120,25 @@ def scene_update(
     return {"deletions": [], "entities": entities}
 
 
+UNKNOWN_COVARIANCE = 0
+"""foxglove.PositionCovarianceType UNKNOWN: the GCS does not know how accurate a position is."""
+
+
+def location_fix(
+    time_ns: int, frame_id: str, latitude: float, longitude: float, altitude: float
+) -> dict:
+    """A foxglove.LocationFix (degrees, metres above mean sea level), for Foxglove's Map panel."""
+    return {
+        "timestamp": time(time_ns),
+        "frame_id": frame_id,
+        "latitude": latitude,
+        "longitude": longitude,
+        "altitude": altitude,
+        "position_covariance": [0.0] * 9,
+        "position_covariance_type": UNKNOWN_COVARIANCE,
+    }
+
+
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4}
 WARNING_EVENTS = frozenset({"vehicle_lost", "refused", "refused_input"})
 
@@ -213,6 +234,29 @@ SCENE_UPDATE_SCHEMA = {
     "properties": {
         "deletions": {"type": "array", "items": {"type": "object"}},
         "entities": {"type": "array", "items": _ENTITY},
+    },
+}
+LOCATION_FIX_SCHEMA = {
+    "title": LOCATION_FIX,
+    "description": "A navigation satellite fix for any Global Navigation Satellite System",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "latitude": {"type": "number", "description": "Latitude in degrees"},
+        "longitude": {"type": "number", "description": "Longitude in degrees"},
+        "altitude": {"type": "number", "description": "Altitude in meters"},
+        "position_covariance": {
+            "type": "array",
+            "items": _NUMBER,
+            "minItems": 9,
+            "maxItems": 9,
+            "description": "m^2, East, North, Up, row-major",
+        },
+        "position_covariance_type": {
+            "type": "integer",
+            "description": "0 UNKNOWN, 1 APPROXIMATED, 2 DIAGONAL_KNOWN, 3 KNOWN",
+        },
     },
 }
 LOG_SCHEMA = {

@@ -1,4 +1,5 @@
-"""What a recording says about its run: command line, parameters, seed, versions, dialect."""
+"""What a recording says about its run: command line, parameters, seed, geodetic origin,
+versions, dialect."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
+from protocol.geodetic import DEFAULT_ORIGIN, Origin, parse_origin
 from protocol.mavlink import dialect
 
 DIALECT_XML = Path(dialect.__file__).resolve().parents[1] / f"{dialect.DIALECT}.xml"
@@ -65,8 +67,22 @@ def jsonable(value: object) -> object:
     return str(value)
 
 
+def origin_text(origin: Origin) -> str:
+    """An origin as LAT,LON,ALT, exactly (what --origin and parse_origin read)."""
+    return f"{origin.latitude!r},{origin.longitude!r},{origin.altitude!r}"
+
+
+def origin_of(metadata: Mapping[str, str]) -> Origin:
+    """The station's origin a recording names (one made before it did: the default origin)."""
+    text = metadata.get("origin")
+    return DEFAULT_ORIGIN if text is None else parse_origin(text)
+
+
 def run_metadata(
-    command_line: Sequence[str], parameters: Mapping[str, object], seed: int | None
+    command_line: Sequence[str],
+    parameters: Mapping[str, object],
+    seed: int | None,
+    origin: Origin = DEFAULT_ORIGIN,
 ) -> dict[str, str]:
     """The "formation" metadata record (MCAP metadata values are strings)."""
     files = dialect_files()
@@ -75,6 +91,7 @@ def run_metadata(
         "command_line": shlex.join(command_line),
         "parameters": json.dumps(jsonable(parameters), sort_keys=True),
         "seed": "" if seed is None else str(seed),
+        "origin": origin_text(origin),
         "started_utc": datetime.now(UTC).isoformat(timespec="milliseconds"),
         "formation_gcs_version": _version("formation-gcs"),
         "pymavlink_version": _version("pymavlink"),

@@ -25,6 +25,7 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Metadata
 
+from gcs.recording.metadata import origin_of
 from gcs.recording.wire import (
     EVENT,
     EVENTS_TOPIC,
@@ -37,6 +38,7 @@ from gcs.recording.wire import (
     parse_entries,
 )
 from protocol.errors import FormationError
+from protocol.geodetic import Origin
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD = struct.Struct("<BQ")
@@ -94,6 +96,11 @@ class Recording:
     @property
     def duration_s(self) -> float:
         return (self.end_ns - self.start_ns) / 1e9
+
+    @property
+    def origin(self) -> Origin:
+        """The station's geodetic origin, around which its locations were given."""
+        return origin_of(self.metadata)
 
 
 def bounds(recording: Recording, from_s: float | None, to_s: float | None) -> tuple[int, int]:

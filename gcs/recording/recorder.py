@@ -35,6 +35,7 @@ from gcs.recording.wire import (
 )
 from protocol.address import SockAddr
 from protocol.errors import FormationError
+from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage
 
 logger = logging.getLogger(__name__)
@@ -58,7 +59,8 @@ def log_path(directory: str | Path = "logs", now: datetime | None = None) -> Pat
 
 class Recorder:
     """Records a GCS run to path (parents created). Pass ``frame`` as the Link's on_frame; call
-    ``event`` and ``scene`` as things happen, ``close`` at the end.
+    ``event`` and ``scene`` as things happen, ``close`` at the end. origin: the station's, around
+    which the scenes' positions are given latitudes and longitudes.
 
     ``close`` may be called from a signal handler (``finish_on_signals`` installs such
     handlers): if the signal interrupted one of the recorder's own calls, the file is finished
@@ -74,6 +76,7 @@ class Recorder:
         parameters: Mapping[str, object] | None = None,
         seed: int | None = None,
         link: str = "",
+        origin: Origin = DEFAULT_ORIGIN,
     ) -> None:
         self.path = Path(path)
         try:
@@ -98,7 +101,7 @@ class Recorder:
         self._close_pending = False
         self._closed = False
         metadata = run_metadata(
-            sys.argv if command_line is None else command_line, parameters or {}, seed
+            sys.argv if command_line is None else command_line, parameters or {}, seed, origin
         )
         self._put(START, time.time_ns(), {"metadata": metadata, "link": link})
         atexit.register(self.close)

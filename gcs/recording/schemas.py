@@ -77,7 +77,11 @@ _POINT = {
     "properties": {"x": {"type": "number"}, "y": {"type": "number"}},
     "required": ["x", "y"],
 }
-_SYSTEM = {"type": "integer", "minimum": 0, "maximum": 255, "description": "MAVLink system id"}
+_VEHICLE = {
+    "type": "integer",
+    "minimum": 0,
+    "description": "The vehicle's id in the station: its MAVLink system id, or a swarm-wide id",
+}
 
 
 def _list_of(description: str, **properties: dict) -> dict:
@@ -90,11 +94,11 @@ SCENE = {
     "description": "What the GCS knows in one time slot (local frame, metres, x north, y east)",
     "type": "object",
     "properties": {
-        "positions": _list_of("Vehicle positions", system=_SYSTEM, **_POINT["properties"]),
-        "goals": _list_of("Goal of each vehicle", system=_SYSTEM, **_POINT["properties"]),
+        "positions": _list_of("Vehicle positions", system=_VEHICLE, **_POINT["properties"]),
+        "goals": _list_of("Goal of each vehicle", system=_VEHICLE, **_POINT["properties"]),
         "slots": _list_of("Slots of the current formation", **_POINT["properties"]),
         "references": _list_of(
-            "Reference vehicle of each vehicle", system=_SYSTEM, reference=_SYSTEM
+            "Reference vehicle of each vehicle", system=_VEHICLE, reference=_VEHICLE
         ),
     },
     "required": ["positions", "goals", "slots", "references"],

@@ -151,6 +151,12 @@ def _seconds(recording: Recording, time_ns: int | None) -> float | str:
     return "-" if time_ns is None else round((time_ns - recording.start_ns) / 1e9, 3)
 
 
+def _origin(recording: Recording) -> str:
+    o = recording.origin
+    said = "" if "origin" in recording.metadata else " (not recorded: the default)"
+    return f"latitude {o.latitude}, longitude {o.longitude}, altitude {o.altitude} m{said}"
+
+
 def overlapping(spans: list[PhaseSpan], low: int, high: int) -> list[PhaseSpan]:
     """The spans that overlap the times low..high (ns)."""
     return [
@@ -194,6 +200,7 @@ def summary(
         lines += [
             f"command line: {meta.get('command_line', '')}",
             f"seed: {meta.get('seed') or '-'}, parameters: {meta.get('parameters', '{}')}",
+            f"origin: {_origin(recording)}",
             f"versions: formation-gcs {meta.get('formation_gcs_version')}, pymavlink "
             f"{meta.get('pymavlink_version')}, dialect {meta.get('dialect')} "
             f"(version {meta.get('dialect_version')}, "

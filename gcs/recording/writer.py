@@ -22,8 +22,15 @@ from typing import BinaryIO
 from mcap.writer import CompressionType, Writer
 
 from gcs.recording import schemas
-from gcs.recording.channels import SCHEMAS, encode, event_messages, scene_messages
+from gcs.recording.channels import (
+    encode,
+    event_messages,
+    location_messages,
+    scene_messages,
+    schema_of,
+)
 from gcs.recording.decoded import Decoder, Originals, topic
+from gcs.recording.metadata import origin_of
 from gcs.recording.wire import (
     EVENT,
     FRAME,
@@ -35,6 +42,7 @@ from gcs.recording.wire import (
     START,
     split_records,
 )
+from protocol.geodetic import DEFAULT_ORIGIN
 from protocol.mavlink import MAVLinkMessage, dialect
 
 CHUNK_BYTES = 512 * 1024
@@ -56,6 +64,7 @@ class McapRecording:
         self._channels: dict[object, int] = {}
         self._decoder = Decoder()
         self._originals = Originals()
+        self._origin = DEFAULT_ORIGIN
         self._frames = 0
         self._raw = 0
         self._batch = bytearray()
@@ -88,6 +97,7 @@ class McapRecording:
 
     def _start(self, start: dict) -> None:
         self._mcap.add_metadata(METADATA_NAME, start["metadata"])
+        self._origin = origin_of(start["metadata"])
         self._mcap.flush()  # a valid MCAP start on disk at once
         schema = self._mcap.register_schema(RAW_ENCODING, RAW_ENCODING, RAW_LAYOUT.encode())
         info = {"link": start["link"], "dialect": dialect.DIALECT}
@@ -128,14 +138,17 @@ class McapRecording:
         goals = _points(scene["goals"])
         slots = [tuple(p) for p in scene["slots"]]
         references = {int(s): int(r) for s, r in scene["references"].items()}
-        for topic_, document in scene_messages(time_ns, positions, goals, slots, references):
+        for topic_, document in [
+            *scene_messages(time_ns, positions, goals, slots, references),
+            *location_messages(time_ns, positions, self._origin),
+        ]:
             self._message(topic_, time_ns, document)
 
     def _message(self, topic_: str, time_ns: int, document: object) -> None:
         channel = self._channels.get(topic_)
         if channel is None:
             channel = self._channels[topic_] = self._mcap.register_channel(
-                topic_, "json", self._schema(SCHEMAS[topic_])
+                topic_, "json", self._schema(schema_of(topic_))
             )
         self._mcap.add_message(channel, time_ns, encode(document), time_ns)
 
