@@ -79,11 +79,6 @@ class LaunchConfig:
             math.isfinite(self.max_speed) and self.max_speed > 0
         ):
             raise FormationError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
-        if 0 < self.plain < n and self.signing_key is not None:
-            raise FormationError(
-                "--signing-key with a mixed swarm: the station relays hosted vehicles' states "
-                "unsigned, so the others would drop them"
-            )
 
     @property
     def first_plain(self) -> int:

@@ -382,9 +382,6 @@ def test_the_launcher_runs_one_kind_of_vehicle_in_each_process():
         (["--plain=-1"], "--plain must be between 0 and the 15 vehicles, got -1"),
         (["--autopilot=px4"], "--autopilot and --max-speed are for plain vehicles (--plain K)"),
         (["--plain=2", "--max-speed=0"], "--max-speed must be a finite m/s > 0, got 0.0"),
-        (["--plain=2", f"--signing-key={'ab' * 32}"],
-         "--signing-key with a mixed swarm: the station relays hosted vehicles' states unsigned, "
-         "so the others would drop them"),
     ],
 )  # fmt: skip
 def test_launch_refuses_bad_plain_vehicles_and_origins_in_one_line(args, problem, capsys, tmp_path):
