@@ -6,13 +6,25 @@ relayed frame keeps its bytes: a vehicle tells who sent a FORMATION_STATE from a
 by the state's `network` field (docs/protocol.md).
 """
 
+import math
 import select
 from collections import defaultdict
 from collections.abc import Callable, Collection, Iterable, Sequence
+from contextlib import ExitStack
 from functools import partial
 
-from protocol.link import Link, LinkStats, Received
-from protocol.mavlink import MAX_NETWORKS, MAVLinkMessage, network_of, vehicle_id
+from protocol.errors import FormationError
+from protocol.impair import Impairment
+from protocol.link import RECV_BUFFER_BYTES, Link, LinkStats, Received
+from protocol.mavlink import (
+    GCS_COMPID,
+    GCS_SYSID,
+    MAX_NETWORKS,
+    VEHICLE_SYSIDS,
+    MAVLinkMessage,
+    network_of,
+    vehicle_id,
+)
 
 NetworkFrameHook = Callable[..., None]
 """on_frame(direction, time_s, peer, raw_bytes, msg, network=K): a Link's hook with the network
@@ -33,6 +45,40 @@ class Networks:
             raise ValueError("link K must serve network K")
         self.links = list(links)
         self._impaired = any(link.impairment is not None for link in links)
+
+    @classmethod
+    def open(
+        cls,
+        addresses: Sequence[str],
+        *,
+        signing_key: bytes | None = None,
+        impairment: Impairment | None = None,
+        receive_buffer: int = RECV_BUFFER_BYTES,
+    ) -> "Networks":
+        """A ground station's links, network K listening on addresses[K] (each signs as link id
+        K); LinkError if one cannot be opened (those opened are closed)."""
+        if not 1 <= len(addresses) <= MAX_NETWORKS:
+            raise FormationError(
+                f"give 1 to {MAX_NETWORKS} --listen addresses, got {len(addresses)}"
+            )
+        with ExitStack() as opened:
+            links = [
+                opened.enter_context(
+                    Link(
+                        address,
+                        source_system=GCS_SYSID,
+                        source_component=GCS_COMPID,
+                        signing_key=signing_key,
+                        link_id=network,
+                        impairment=impairment,
+                        receive_buffer=receive_buffer,
+                        network=network,
+                    )
+                )
+                for network, address in enumerate(addresses)
+            ]
+            opened.pop_all()
+        return cls(links)
 
     def __len__(self) -> int:
         return len(self.links)
@@ -93,6 +139,21 @@ class Networks:
     def close(self) -> None:
         for link in self.links:
             link.close()
+
+
+def networks_for(vehicles: int) -> int:
+    """How many networks a swarm of this many vehicles needs: 250 system ids each."""
+    return max(1, math.ceil(vehicles / len(VEHICLE_SYSIDS)))
+
+
+def check_room(vehicles: int, networks: int) -> None:
+    """FormationError if these networks cannot hold this many vehicles."""
+    room = networks * len(VEHICLE_SYSIDS)
+    if vehicles > room:
+        raise FormationError(
+            f"{vehicles} vehicles: {networks} network(s) hold at most {room} "
+            f"({len(VEHICLE_SYSIDS)} system ids each; give --listen once per {len(VEHICLE_SYSIDS)})"
+        )
 
 
 def _by_network(vehicles: Iterable[int]) -> dict[int, list[int]]:

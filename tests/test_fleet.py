@@ -170,7 +170,7 @@ class Counting(NullObserver):
     def __init__(self) -> None:
         self.addresses: dict[int, set] = {}
 
-    def frame(self, direction, time_s, peer, raw, msg) -> None:
+    def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
         if direction == "rx" and msg is not None:
             self.addresses.setdefault(msg.get_srcSystem(), set()).add(peer)
 

@@ -79,6 +79,8 @@ def test_a_port_in_use_is_one_clear_line(spawn):
         (["launch", "--admit-after=-2"], "--admit-after"),
         (["gcs", "--min-vehicles=1"], "--min-vehicles"),
         (["gcs", "--vehicles=4", "--min-vehicles=5"], "--min-vehicles"),
+        (["gcs", "--vehicles=300"], "1 network(s) hold at most 250"),
+        (["vehicle", "--sysid=1", "--network=16"], "network must be in 0..15"),
         (["vehicle", "--sysid=0"], "1..250"),
         (["vehicle", "--sysid=251"], "1..250"),
         (["vehicle", "--sysid=1", "--start=900,0"], "outside the arena"),

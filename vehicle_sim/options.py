@@ -14,7 +14,13 @@ import numpy as np
 from protocol.errors import FormationError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, parse_origin
 from protocol.impair import Impairment, parse_impairment
-from protocol.mavlink import DEFAULT_SLOT_RATE, DEFAULT_TELEMETRY_RATE, HEARTBEAT_PERIOD_S
+from protocol.mavlink import (
+    DEFAULT_SLOT_RATE,
+    DEFAULT_TELEMETRY_RATE,
+    HEARTBEAT_PERIOD_S,
+    MAX_NETWORKS,
+    VEHICLE_SYSIDS,
+)
 from protocol.signing import key_from_hex
 from vehicle_sim import paper
 from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED
@@ -76,12 +82,20 @@ def add_origin_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def network(text: str) -> int:
+    """A --network value: 0 to MAX_NETWORKS - 1."""
+    value = int(text)
+    if not 0 <= value < MAX_NETWORKS:
+        raise argparse.ArgumentTypeError(f"network must be in 0..{MAX_NETWORKS - 1}, got {value}")
+    return value
+
+
 def add_network_option(parser: argparse.ArgumentParser) -> None:
     """--network: which of the station's MAVLink networks (its `--listen` endpoints) a vehicle
     is on."""
     parser.add_argument(
         "--network",
-        type=int,
+        type=network,
         default=0,
         metavar="K",
         help="the station's network this vehicle is on, 0 for its first --listen (default 0)",
@@ -220,9 +234,11 @@ def arena(args: argparse.Namespace) -> Arena:
 
 def default_starts(args: argparse.Namespace, sysids: range) -> np.ndarray:
     """Vehicle K at point K of the seeded random start in the swarm's start square, as
-    `formation plan --vehicles N` and `formation launch` start them."""
+    `formation plan --vehicles N` and `formation launch` start them; in network J (--network),
+    at point 250 J + K."""
     side = paper.start_side_for(swarm_size(args))
-    return paper.random_start(sysids[-1], args.seed, side=side)[sysids[0] - 1 :]
+    skip = args.network * len(VEHICLE_SYSIDS)
+    return paper.random_start(skip + sysids[-1], args.seed, side=side)[skip + sysids[0] - 1 :]
 
 
 def add_failsafe_options(parser: argparse.ArgumentParser) -> None:
@@ -273,6 +289,14 @@ def add_rule_options(parser: argparse.ArgumentParser) -> None:
         metavar="K",
         help="a neighbour's or reference's state older than K slots is too stale: wait",
     )
+    group.add_argument(
+        "--give-way",
+        type=float,
+        default=rule.give_way,
+        metavar="M",
+        help="within M metres of a higher id step at most a ring width, and pass a lower id that "
+        "near at safety plus a ring width rather than wait; 0: never (default %(default)g)",
+    )
 
 
 def rule_params(args: argparse.Namespace) -> RuleParams:
@@ -289,6 +313,7 @@ def rule_params(args: argparse.Namespace) -> RuleParams:
         l0=args.l0,
         latch=args.latch,
         stale_slots=args.stale_slots,
+        give_way=args.give_way,
     )
 
 

@@ -20,10 +20,13 @@ from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
 from protocol.errors import FormationError, LinkError
 from protocol.geodetic import DEFAULT_ORIGIN
-from protocol.link import Link, receive_buffer_for
-from protocol.mavlink import GCS_COMPID, GCS_SYSID, LOST_AFTER_S
+from protocol.link import receive_buffer_for
+from protocol.mavlink import LOST_AFTER_S
+from protocol.networks import Networks, check_room
 from vehicle_sim import paper
 from vehicle_sim.options import add_origin_option, add_process_options, point, swarm_frame_rate
+
+DEFAULT_LISTEN = "udpin:127.0.0.1:14550"
 
 
 def add_station_options(parser: argparse.ArgumentParser) -> None:
@@ -147,9 +150,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("gcs", help="run the ground station (MAVLink over UDP)")
     parser.add_argument(
         "--listen",
-        default="udpin:127.0.0.1:14550",
+        action="append",
         metavar="ADDRESS",
-        help="udpin:HOST:PORT to listen on (port 0: any free port; default udpin:127.0.0.1:14550)",
+        help=f"udpin:HOST:PORT to listen on (port 0: any free port; default {DEFAULT_LISTEN}); "
+        "repeated, one MAVLink network each, up to 250 vehicles a network",
     )
     parser.add_argument("--vehicles", type=int, metavar="N", help="default: the scenario's")
     parser.add_argument(
@@ -191,25 +195,30 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_of(args)
     config = station_config(args, scenario.vehicles, args.wait)
     live = live_observer(args)
+    listens = args.listen or [DEFAULT_LISTEN]
+    check_room(config.vehicles, len(listens))
+    per_network = math.ceil(config.vehicles / len(listens))
     try:
-        link = Link(
-            args.listen,
-            source_system=GCS_SYSID,
-            source_component=GCS_COMPID,
+        networks = Networks.open(
+            listens,
             signing_key=args.signing_key,
             impairment=args.impair,
-            receive_buffer=receive_buffer_for(swarm_frame_rate(config.vehicles, config.slot_rate)),
+            receive_buffer=receive_buffer_for(swarm_frame_rate(per_network, config.slot_rate)),
         )
     except LinkError as exc:
         raise FormationError(str(exc)) from None
-    host, port = link.local_address[:2]
-    print(f"formation gcs: receive buffer {link.receive_buffer_bytes} bytes", file=sys.stderr)
-    print(f"formation gcs: listening on udpin:{host}:{port}", file=sys.stderr, flush=True)
-    address = f"udpin:{host}:{port}"
-    recorder = open_recorder(args, address)
+    addresses = []
+    for link in networks.links:
+        host, port = link.local_address[:2]
+        addresses.append(f"udpin:{host}:{port}")
+        named = f"network {link.network} " if len(networks) > 1 else ""
+        granted = link.receive_buffer_bytes
+        print(f"formation gcs: {named}receive buffer {granted} bytes", file=sys.stderr)
+        print(f"formation gcs: {named}listening on {addresses[-1]}", file=sys.stderr, flush=True)
+    recorder = open_recorder(args, " ".join(addresses))
     shown = EventLines(sys.stderr) if args.events else ProgressLines(sys.stderr, "formation gcs")
     observer = observers(recorder, live, shown)
-    station = Station(link, config, observer)
+    station = Station(networks, config, observer)
     try:
         results = station.run(scenario)
     except StationError as exc:
@@ -218,6 +227,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         print(f"formation gcs: link {json.dumps(station.summary())}", file=sys.stderr, flush=True)
         observer.close()
-        link.close()
+        networks.close()
     print_results(results, args.json, recorder)
     return 0

@@ -40,9 +40,9 @@ from gcs.recording.wire import (
     RAW_TOPIC,
     SCENE_3D_TOPIC,
     SCENE_TOPIC,
-    TX,
     RawFrame,
     encode_peer,
+    frame_flags,
 )
 from protocol.address import SockAddr
 from protocol.errors import FormationError
@@ -126,10 +126,16 @@ class LiveView:
     # -- the station's Observer ----------------------------------------------------------------
 
     def frame(
-        self, direction: str, time_s: float, peer: SockAddr, raw: bytes, msg: MAVLinkMessage | None
+        self,
+        direction: str,
+        time_s: float,
+        peer: SockAddr,
+        raw: bytes,
+        msg: MAVLinkMessage | None,
+        network: int = 0,
     ) -> None:
         if self._subscriptions.frames_watched:
-            flags = (TX if direction == "tx" else 0) | (DROPPED if msg is None else 0)
+            flags = frame_flags(direction, msg is None, network)
             self.frame_at(int(time_s * 1e9), flags, peer, raw)
         elif msg is not None and not self._closed:
             self._decoded_channel(raw)  # advertised, in case a client wants it

@@ -24,14 +24,13 @@ from pathlib import Path
 
 from gcs.recording.metadata import jsonable, run_metadata
 from gcs.recording.wire import (
-    DROPPED,
     EVENT,
     FRAME,
     PIPE_HEADER,
     SCENE,
     START,
-    TX,
     encode_peer,
+    frame_flags,
 )
 from protocol.address import SockAddr
 from protocol.errors import FormationError
@@ -107,15 +106,21 @@ class Recorder:
         atexit.register(self.close)
 
     def frame(
-        self, direction: str, time_s: float, peer: SockAddr, raw: bytes, msg: MAVLinkMessage | None
+        self,
+        direction: str,
+        time_s: float,
+        peer: SockAddr,
+        raw: bytes,
+        msg: MAVLinkMessage | None,
+        network: int = 0,
     ) -> None:
-        """The Link's on_frame hook: record one frame received or sent."""
+        """The Link's on_frame hook: record one frame received or sent on a network."""
         if self._closed:
             return
         self._busy = True
         try:
             n, address = self._peers.get(peer) or self._peer(peer)
-            flags = (TX if direction == "tx" else 0) | (DROPPED if msg is None else 0)
+            flags = frame_flags(direction, msg is None, network)
             size = 4 + len(address) + len(raw)  # flags, length, n; address and port; frame
             head = _FRAME_HEAD.pack(FRAME, size, int(time_s * 1e9), flags, len(raw), n)
             self._buffer += head + address + raw

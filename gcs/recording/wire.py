@@ -15,7 +15,9 @@ frames as they crossed the link, in the order the link saw them, each one an ent
 
     u64 time        the frame's time, nanoseconds since the Unix epoch
     u8 flags        bit 0: sent by the GCS (tx), else received (rx);
-                    bit 1: dropped by the link (malformed, unknown id, bad signature, ...)
+                    bit 1: dropped by the link (malformed, unknown id, bad signature, ...);
+                    bits 4-7: the station's network the frame crossed (0: its first or
+                    only one; `formation gcs --listen` repeated)
     u16 length      length of the frame
     u8 n            length of the peer's address: 4 (IPv4) or 16 (IPv6)
     n bytes         the peer's address, network order (as inet_pton gives it)
@@ -28,6 +30,18 @@ its sequence the index of its first frame in the recording.
 RAW_ENCODING = "mavlink.raw"
 TX = 1
 DROPPED = 2
+NETWORK_SHIFT = 4
+
+
+def frame_flags(direction: str, dropped: bool, network: int) -> int:
+    """An entry's flags: direction ("tx" or "rx"), dropped, and the network (0..15)."""
+    return (TX if direction == "tx" else 0) | (DROPPED if dropped else 0) | network << NETWORK_SHIFT
+
+
+def network_of_flags(flags: int) -> int:
+    """The network an entry's frame crossed."""
+    return flags >> NETWORK_SHIFT
+
 
 ENTRY = struct.Struct("<QBHB")
 """The start of an entry: time, flags, frame length, address length."""
