@@ -112,18 +112,13 @@ def test_mavproxy_sees_every_vehicle_of_a_fleet_as_a_system_of_its_own(spawn, tm
 
 
 def test_mavproxy_routes_a_mixed_swarm_that_flies_without_collision(spawn, tmp_path, monkeypatch):
-    """Two own-rule vehicles in one fleet process, a stock PX4 and a stock ArduPilot, each on an
-    output of MAVProxy, whose master is the GCS: the GCS hosts the stock ones' rule through it."""
+    """The paper's scenario in real time: two own-rule vehicles in one fleet process, a stock PX4
+    and a stock ArduPilot, each on an output of MAVProxy, whose master is the GCS; the GCS hosts
+    the stock ones' rule through it."""
     n, seed = 4, 2
-    steps = [
-        {"formation": "circle", "mode": "center"},
-        {"formation": "line", "mode": "leader", "leader": 0},
-    ]
-    scenario = tmp_path / "mixed.json"
-    scenario.write_text(json.dumps({"vehicles": n, "area": 4000.0, "steps": steps}))
     gcs = spawn(
-        "gcs", "--listen=udpin:127.0.0.1:0", f"--scenario={scenario}", f"--seed={seed}",
-        "--json", "--events", "--no-log", "--wait=60",
+        "gcs", "--listen=udpin:127.0.0.1:0", f"--vehicles={n}", f"--seed={seed}", "--json",
+        "--events", "--no-log", "--wait=60",
     )  # fmt: skip
     outputs = [free_port() for _ in range(n)]
     tlog = tmp_path / "mavproxy.tlog"
@@ -144,8 +139,8 @@ def test_mavproxy_routes_a_mixed_swarm_that_flies_without_collision(spawn, tmp_p
     ]
     assert gcs.wait(timeout=180) == 0, "\n".join(gcs.stderr.lines + router.stdout.lines)
     phases = json.loads(gcs.stdout.lines[-1])["phases"]
-    names = [p["name"] for p in phases]
-    assert names[0].startswith("circle") and names[-1].startswith("line"), names
+    planned = simulate_scenario(random_start(n, seed), paper_scenario(n))
+    assert [p["name"] for p in phases] == [run.report.name for run in planned]
     assert all(p["reached"] and p["collisions"] == 0 for p in phases), phases
     events = [json.loads(line) for line in gcs.stderr.lines if line.startswith("{")]
     found = {e["sysid"] for e in events if e["event"] == "vehicle_found"}
