@@ -133,7 +133,7 @@ class Meter(NullObserver):
     def __init__(self) -> None:
         self.measuring = False
         self.rx = self.tx = self.dropped = self.missing = 0
-        self._seq: dict[tuple[int, int], int] = {}
+        self._seq: dict[tuple[int, int, int], int] = {}
         self.started = self.cpu = self.vehicles_cpu = self.wall = 0.0
         self.memory: list[tuple[float, float]] = []
 
@@ -144,7 +144,7 @@ class Meter(NullObserver):
         if msg is None:
             self.dropped += self.measuring
             return
-        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        source = (network, msg.get_srcSystem(), msg.get_srcComponent())
         last = self._seq.get(source)
         if last is not None and self.measuring:
             self.missing += (msg.get_seq() - last - 1) % 256

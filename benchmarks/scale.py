@@ -1,4 +1,4 @@
-"""Scale: the paper scenario flown in real time by the GCS and N vehicles on one MAVLink network.
+"""Scale: the paper scenario flown in real time by the GCS and N vehicles.
 
 For each N the launcher (`gcs.launcher.launch`, as `formation launch --vehicles N`) starts the GCS
 in this process and N vehicles spread over a few fleet processes, at the paper's density (area,
@@ -14,11 +14,15 @@ machine) come from /proc/net/snmp. Memory is read at every phase's end: the peak
 GCS and of each vehicle process, added up (every process's peak, an upper bound of the peak
 total). Nothing is recorded (no MCAP writer process).
 
-One network holds at most 250 vehicles (MAVLink system ids); 1000 needs several networks, which
-are not built yet.
+One network holds at most 250 vehicles (MAVLink system ids): beyond, the launcher shares them
+evenly over as many networks as they need (1000: four of 250), a UDP port of the station each.
+Two cores cannot run 1000 vehicles at the default 6 slots a second (the vehicle processes alone
+would need about 2.5 cores, measured at 250), so a size may take its own slot rate:
+`--vehicles 250 1000:2` flies 1000 at 2 slots a second.
 
-Goal (issue 11): 250 vehicles with 0 frames lost and under 2 GB in total.
-Run: python benchmarks/scale.py [--vehicles 15 100 250] [--plot PNG] [--quick]
+Goals (issue 11): 250 vehicles with 0 frames lost and under 2 GB in total; 1000 vehicles with
+every phase reached, under 1% of frames lost and under 6 GB.
+Run: python benchmarks/scale.py [--vehicles 15 100 250 1000:2] [--plot PNG] [--quick]
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from link import Meter, child_pids, resident_mb, udp_receive_drops
 from quick import parse_args
 
 from gcs.commands.gcs import named_scenario
-from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch, spread
+from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.station import StationConfig
 from gcs.station.observer import EventKind
 from gcs.tables import format_table
@@ -45,8 +49,13 @@ from vehicle_sim.options import swarm_frame_rate, telemetry_rate_for
 
 GOAL_VEHICLES = 250
 GOAL_TOTAL_MB = 2048.0
+LARGE_VEHICLES = 1000
+LARGE_TOTAL_MB = 6144.0
+LARGE_LOST = 0.01
 HEADERS = [
     "vehicles",
+    "slots/s",
+    "networks",
     "processes",
     "telemetry Hz",
     "receive buffer MB",
@@ -69,11 +78,11 @@ HEADERS = [
     "MB per vehicle",
 ]
 FULL = {
-    "vehicles": [15, 100, 250],
+    "vehicles": ["15", "100", "250", "1000:2"],
     "slot_rate": DEFAULT_SLOT_RATE,
     "plot": "out/benchmarks/scale.png",
 }
-QUICK = {"vehicles": [4], "slot_rate": 20.0, "plot": None}
+QUICK = {"vehicles": ["4:20"], "slot_rate": 6.0, "plot": None}
 
 
 class ScaleMeter(Meter):
@@ -114,6 +123,8 @@ class Measured:
     n: int
     row: list
     lost: int
+    lost_share: float
+    reached: bool
     total_mb: float
     rx_rate: float
     tx_rate: float
@@ -126,6 +137,7 @@ def measure(n: int, slot_rate: float) -> Measured:
     station = StationConfig(n, slot_rate=slot_rate, wait_s=GATHER_TIMEOUT_S)
     rate = telemetry_rate_for(n)
     config = LaunchConfig(station, telemetry_rate=rate)
+    largest = max(count for _, count in config.network_shares)
     meter = ScaleMeter(n)
     drops_before = udp_receive_drops()
     began = time.perf_counter()
@@ -135,11 +147,13 @@ def measure(n: int, slot_rate: float) -> Measured:
     kernel = "n/a" if drops_before is None else drops_after - drops_before
     gcs_peak = meter.peaks.get(os.getpid(), 0.0)
     total = sum(meter.peaks.values())
-    granted = granted_buffer(receive_buffer_for(swarm_frame_rate(n, slot_rate, rate)))
+    granted = granted_buffer(receive_buffer_for(swarm_frame_rate(largest, slot_rate, rate)))
     gcs_cpu, vehicles_cpu = meter.cpu / meter.wall, meter.vehicles_cpu / meter.wall
     row = [
         n,
-        len(spread(n)),
+        slot_rate,
+        config.network_count,
+        len(config.groups()),
         round(rate, 2),
         round(granted / 2**20, 1),
         granted // DATAGRAM_COST_BYTES,
@@ -161,7 +175,11 @@ def measure(n: int, slot_rate: float) -> Measured:
         round(total / n, 1),
     ]
     rx, tx = meter.rx / meter.wall, meter.tx / meter.wall
-    return Measured(n, row, meter.missing + meter.dropped, total, rx, tx, (gcs_cpu, vehicles_cpu))
+    lost = meter.missing + meter.dropped
+    share = lost / max(meter.rx + meter.missing, 1)
+    reached = all(r.report.reached for r in results)
+    cpu = (gcs_cpu, vehicles_cpu)
+    return Measured(n, row, lost, share, reached, total, rx, tx, cpu)
 
 
 def compile_apart() -> None:
@@ -205,39 +223,63 @@ def plot(runs: list[Measured], path: str) -> None:
     memory.axhline(GOAL_TOTAL_MB, color="tab:red", ls=":", label="goal at 250: 2 GB")
     memory.set_ylabel("MB")
     for axes in (frames, cpu, memory):
-        axes.set_xlabel("vehicles (paper's density, one network)")
+        axes.set_xlabel("vehicles (paper's density; 250 a network)")
         axes.legend()
     figure.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     save(figure, path)
 
 
-def goal(runs: list[Measured]) -> str:
+def goals(runs: list[Measured]) -> list[str]:
+    """The issue's two goals, each met, missed or not measured."""
     line = f"goal: {GOAL_VEHICLES} vehicles with 0 frames lost and under {GOAL_TOTAL_MB:g} MB"
-    at = [run for run in runs if run.n == GOAL_VEHICLES]
-    if not at:
-        return f"{line}: not measured"
-    (run,) = at
-    met = run.lost == 0 and run.total_mb < GOAL_TOTAL_MB
-    verdict = "met" if met else "missed"
-    return f"{line} ({run.lost} lost, {run.total_mb:.0f} MB): {verdict}"
+    large = (
+        f"goal: {LARGE_VEHICLES} vehicles with every phase reached, under {100 * LARGE_LOST:g}% "
+        f"of frames lost and under {LARGE_TOTAL_MB:g} MB"
+    )
+    out = []
+    for text, n, met in (
+        (line, GOAL_VEHICLES, lambda r: r.lost == 0 and r.total_mb < GOAL_TOTAL_MB),
+        (
+            large,
+            LARGE_VEHICLES,
+            lambda r: r.reached and r.lost_share < LARGE_LOST and r.total_mb < LARGE_TOTAL_MB,
+        ),
+    ):
+        at = [run for run in runs if run.n == n]
+        if not at:
+            out.append(f"{text}: not measured")
+            continue
+        run = at[0]
+        verdict = "met" if met(run) else "missed"
+        figures = f"{run.lost} lost ({100 * run.lost_share:.2f}%), {run.total_mb:.0f} MB"
+        out.append(f"{text} ({figures}, all reached: {run.reached}): {verdict}")
+    return out
+
+
+def size(text: str) -> tuple[int, float | None]:
+    """A --vehicles entry: N, or N:SLOTS_PER_S."""
+    n, _, rate = text.partition(":")
+    return int(n), float(rate) if rate else None
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--vehicles", type=int, nargs="+", help="default 15 100 250")
+    parser.add_argument(
+        "--vehicles", nargs="+", metavar="N[:SLOTS_PER_S]", help="default 15 100 250 1000:2"
+    )
     parser.add_argument("--slot-rate", type=float, help=f"default {DEFAULT_SLOT_RATE:g}")
     parser.add_argument("--plot", metavar="PNG", help=f"default {FULL['plot']}")
     args = parse_args(parser, FULL, QUICK)
     compile_apart()
     runs = []
-    for n in args.vehicles:
-        print(f"flying the paper scenario with {n} vehicles", flush=True)
-        runs.append(measure(n, args.slot_rate))
+    for n, rate in map(size, args.vehicles):
+        rate = rate or args.slot_rate
+        print(f"flying the paper scenario with {n} vehicles at {rate:g} slots/s", flush=True)
+        runs.append(measure(n, rate))
     print(format_table(HEADERS, [run.row for run in runs]))
-    print(goal(runs))
+    print("\n".join(goals(runs)))
     print(f"net.core.rmem_max = {rmem_max()} bytes")
-    print("1000 vehicles need several MAVLink networks (system ids 1..250): not built yet")
     if args.plot:
         plot(runs, args.plot)
         print(f"wrote {args.plot}")

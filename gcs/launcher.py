@@ -3,12 +3,13 @@ a few vehicle processes (`formation vehicles`, several vehicles each; `spread`).
 system ids may be plain autopilots (`formation vehicles --plain`, whose rule the station hosts),
 in processes of their own kind (`by_kind`); every vehicle shares the station's origin.
 
-The station listens on an ephemeral port; vehicle i + 1 starts at point i of the seeded random
-start at the paper's density (`vehicle_sim.paper.random_start`), in the arena scaled to the
-swarm. A vehicle process that dies is reported, an event for each of its vehicles, and the
-station flies on without them, as with any lost vehicle. Every
-child is stopped when the run ends, fails, or is interrupted, and, on Linux, also if this
-process is killed (the kernel sends them SIGTERM).
+The station listens on an ephemeral port per MAVLink network (as many as the swarm needs, 250
+vehicles each, shared evenly: `LaunchConfig.network_shares`); vehicle i of the swarm (in network
+order) starts at point i of the seeded random start at the paper's density
+(`vehicle_sim.paper.random_start`), in the arena scaled to the swarm. A vehicle process that
+dies is reported, an event for each of its vehicles, and the station flies on without them, as
+with any lost vehicle. Every child is stopped when the run ends, fails, or is interrupted, and,
+on Linux, also if this process is killed (the kernel sends them SIGTERM).
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ from gcs.station import PhaseResult, Station, StationConfig
 from gcs.station.observer import EventKind, Observer
 from protocol.errors import FormationError
 from protocol.impair import Impairment
-from protocol.link import Link, receive_buffer_for
-from protocol.mavlink import DEFAULT_TELEMETRY_RATE, GCS_COMPID, GCS_SYSID, is_vehicle_sysid
+from protocol.link import receive_buffer_for
+from protocol.mavlink import DEFAULT_TELEMETRY_RATE, MAX_NETWORKS, is_vehicle_sysid, vehicle_id
+from protocol.networks import Networks, check_room, networks_for
 from vehicle_sim.options import rule_arguments, swarm_frame_rate
 from vehicle_sim.paper import random_start, start_side_for
 
@@ -50,8 +52,10 @@ class LaunchConfig:
     positions and noise; telemetry_rate: each vehicle's LOCAL_POSITION_NED rate; impairment: of
     the station's link, which every datagram to or from a vehicle crosses (a relayed state
     twice); per_process: vehicles per process (None: sized for the machine, `spread`); plain:
-    how many vehicles, the highest system ids, are plain autopilots of this autopilot (None:
-    px4) at this max_speed (None: U_max x slot rate, what the hosted rule needs)."""
+    how many vehicles, the last ones, are plain autopilots of this autopilot (None: px4) at this
+    max_speed (None: U_max x slot rate, what the hosted rule needs); networks: how many MAVLink
+    networks the vehicles are shared over, as evenly as can be (None: as many as they need, 250
+    vehicles each)."""
 
     station: StationConfig
     seed: int = 0
@@ -62,10 +66,27 @@ class LaunchConfig:
     plain: int = 0
     autopilot: str | None = None
     max_speed: float | None = None
+    networks: int | None = None
 
     def __post_init__(self) -> None:
-        spread(self.station.vehicles, self.per_process)  # FormationError if it cannot
+        if not 1 <= self.network_count <= MAX_NETWORKS:
+            raise FormationError(f"--networks must be 1 to {MAX_NETWORKS}, got {self.networks}")
+        check_room(self.station.vehicles, self.network_count)
+        for _, count in self.network_shares:
+            spread(count, self.per_process)  # FormationError if it cannot
         self._check_plain()
+
+    @property
+    def network_count(self) -> int:
+        n = self.station.vehicles
+        return networks_for(n) if self.networks is None else self.networks
+
+    @property
+    def network_shares(self) -> list[tuple[int, int]]:
+        """Each network's (index of its first vehicle in the swarm, how many it holds)."""
+        n, k = self.station.vehicles, self.network_count
+        cuts = [n * j // k for j in range(k + 1)]
+        return [(first, end - first) for first, end in pairwise(cuts)]
 
     def _check_plain(self) -> None:
         n = self.station.vehicles
@@ -80,10 +101,19 @@ class LaunchConfig:
         ):
             raise FormationError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
 
-    @property
-    def first_plain(self) -> int:
-        """The system id of the first plain vehicle (past the last one when there are none)."""
-        return self.station.vehicles - self.plain + 1
+    def first_plain(self, network: int = 0) -> int:
+        """The system id of the first plain vehicle of a network (past its last one when it has
+        none)."""
+        first, _ = self.network_shares[network]
+        return self.station.vehicles - self.plain + 1 - first
+
+    def groups(self) -> list[tuple[int, range]]:
+        """Every vehicle process's (network, system ids), each of one kind."""
+        return [
+            (network, sysids)
+            for network, (_, count) in enumerate(self.network_shares)
+            for sysids in by_kind(spread(count, self.per_process), self.first_plain(network))
+        ]
 
 
 def spread(n: int, per_process: int | None = None, cpus: int | None = None) -> list[range]:
@@ -113,16 +143,21 @@ def by_kind(groups: Sequence[range], first_plain: int) -> list[range]:
 
 
 def vehicles_command(
-    sysids: range, port: int, starts: Sequence[Sequence[float]], config: LaunchConfig
+    sysids: range,
+    port: int,
+    starts: Sequence[Sequence[float]],
+    config: LaunchConfig,
+    network: int = 0,
 ) -> list:
-    """The command line of the vehicle process of `sysids`, which start at `starts` and talk to
-    the station on 127.0.0.1:port."""
+    """The command line of the vehicle process of `sysids` in `network`, which start at
+    `starts` and talk to the station on 127.0.0.1:port."""
     station, origin = config.station, config.station.origin
     command = [
         sys.executable, "-m", "gcs.cli", "vehicles",
         f"--count={len(sysids)}",
         f"--first-sysid={sysids[0]}",
         f"--vehicles={station.vehicles}",
+        f"--network={network}",
         f"--connect=udpout:127.0.0.1:{port}",
         *[f"--start={float(x)!r},{float(y)!r}" for x, y in starts],
         f"--seed={config.seed}",
@@ -131,7 +166,7 @@ def vehicles_command(
         f"--origin={origin.latitude!r},{origin.longitude!r},{origin.altitude!r}",
         *rule_arguments(station.sim.rule),
     ]  # fmt: skip
-    if sysids[0] >= config.first_plain:
+    if sysids[0] >= config.first_plain(network):
         speed = config.max_speed
         if speed is None:
             speed = station.sim.rule.u_max * station.slot_rate
@@ -152,8 +187,8 @@ def _die_with_parent() -> None:
 
 
 class Children:
-    """Child processes by system id (one process may hold several); all stopped on exit
-    (SIGTERM, then SIGKILL). `on_exit` hears of every system id of a child that ended by
+    """Child processes by vehicle id (one process may hold several); all stopped on exit
+    (SIGTERM, then SIGKILL). `on_exit` hears of every vehicle id of a child that ended by
     itself, once each.
 
     Inside the `with`, Ctrl-C only sets a flag that `check` turns into KeyboardInterrupt: raised
@@ -215,29 +250,27 @@ def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list
     """Start the vehicles, fly the scenario, stop the vehicles; StationError when the station
     cannot go on, LinkError when it cannot listen, FormationError when the vehicles cannot be
     spread (`spread`)."""
-    n = config.station.vehicles
-    groups = by_kind(spread(n, config.per_process), config.first_plain)
-    link = Link(
-        "udpin:127.0.0.1:0",
-        source_system=GCS_SYSID,
-        source_component=GCS_COMPID,
+    n, shares = config.station.vehicles, config.network_shares
+    largest = max(count for _, count in shares)
+    frames_per_s = swarm_frame_rate(largest, config.station.slot_rate, config.telemetry_rate)
+    networks = Networks.open(
+        ["udpin:127.0.0.1:0"] * len(shares),
         signing_key=config.signing_key,
         impairment=config.impairment,
-        receive_buffer=receive_buffer_for(
-            swarm_frame_rate(n, config.station.slot_rate, config.telemetry_rate)
-        ),
+        receive_buffer=receive_buffer_for(frames_per_s),
     )
 
     def exited(sysid: int, status: int) -> None:
         observer.event(time.time(), EventKind.VEHICLE_EXITED, {"sysid": sysid, "status": status})
 
     starts = random_start(n, config.seed, side=start_side_for(n))
-    with link, Children(exited) as children:
-        for sysids in groups:
-            command = vehicles_command(
-                sysids, link.port, starts[sysids[0] - 1 : sysids[-1]], config
-            )
-            children.start(sysids, command)
+    with contextlib.closing(networks), Children(exited) as children:
+        for network, sysids in config.groups():
+            first = shares[network][0] + sysids[0] - 1
+            port = networks.links[network].port
+            starts_of = starts[first : first + len(sysids)]
+            command = vehicles_command(sysids, port, starts_of, config, network)
+            children.start([vehicle_id(network, s) for s in sysids], command)
             children.check()
-        station = Station(link, config.station, observer, check=children.check)
+        station = Station(networks, config.station, observer, check=children.check)
         return station.run(scenario)

@@ -152,7 +152,7 @@ def check_room(vehicles: int, networks: int) -> None:
     if vehicles > room:
         raise FormationError(
             f"{vehicles} vehicles: {networks} network(s) hold at most {room} "
-            f"({len(VEHICLE_SYSIDS)} system ids each; give --listen once per {len(VEHICLE_SYSIDS)})"
+            f"({len(VEHICLE_SYSIDS)} system ids each)"
         )
 
 

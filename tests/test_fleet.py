@@ -410,7 +410,11 @@ def test_launch_refuses_an_origin_out_of_range_in_one_line(origin, problem, caps
     "args, problem",
     [
         (["--per-process=0"], "--per-process must be at least 1, got 0"),
-        (["--vehicles=251"], "251 vehicles: one MAVLink network holds 1 to 250 (system ids)"),
+        (
+            ["--vehicles=251", "--networks=1"],
+            "251 vehicles: 1 network(s) hold at most 250 (250 system ids each)",
+        ),
+        (["--vehicles=20", "--networks=17"], "--networks must be 1 to 16, got 17"),
     ],
 )
 def test_launch_refuses_what_it_cannot_spread_in_one_line(args, problem, capsys, tmp_path):

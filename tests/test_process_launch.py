@@ -224,3 +224,21 @@ def test_plain_vehicles_only_fly_a_scenario_around_the_origin_given(spawn, tmp_p
         north, east, _ = to_local(cape_town, fix.lat / DEGREES_E7, fix.lon / DEGREES_E7)
         assert abs(north - local[sysid].x) < 0.05 and abs(east - local[sysid].y) < 0.05
         assert fix.alt == 12_000
+
+
+def test_a_mixed_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path):
+    launch = spawn(
+        "launch", "--vehicles=8", "--networks=2", "--plain=2", "--slot-rate=12", "--json"
+    )  # fmt: skip
+    assert launch.wait(timeout=240) == 0, "\n".join(launch.stderr.lines)
+    result = json.loads(launch.stdout.lines[-1])
+    phases = result["phases"]
+    assert len(phases) == 5
+    assert all(p["reached"] and p["collisions"] == 0 and p["vehicles"] == 8 for p in phases)
+    recording = read_recording(tmp_path / result["log"])
+    found = sorted(e.data["sysid"] for e in recording.events if e.kind == "vehicle_found")
+    assert found == [1, 2, 3, 4, 257, 258, 259, 260]
+    hosted = sorted(e.data["sysid"] for e in recording.events if e.kind == "vehicle_kind")
+    assert hosted == [259, 260]  # the last two of the swarm, in the second network
+    lines = "\n".join(launch.stderr.lines)
+    assert "vehicle 1:3 is a stock px4 autopilot" in lines

@@ -6,6 +6,7 @@ import json
 from typing import TextIO
 
 from gcs.station.observer import EventKind, NullObserver
+from protocol.mavlink import vehicle_name
 
 
 class EventLines(NullObserver):
@@ -33,24 +34,25 @@ class ProgressLines(NullObserver):
             print(f"{self._prefix}: {line}", file=self._stream, flush=True)
 
     def _line(self, kind: EventKind, data: dict) -> str | None:
+        name = vehicle_name(data["sysid"]) if "sysid" in data else None
         if kind == EventKind.VEHICLE_FOUND:
             self._found.add(data["sysid"])
-            return f"vehicle {data['sysid']} found ({len(self._found)} so far)"
+            return f"vehicle {name} found ({len(self._found)} so far)"
         if kind == EventKind.VEHICLE_LOST:
-            return f"vehicle {data['sysid']} lost (silent {data['silent_s']:.1f} s)"
+            return f"vehicle {name} lost (silent {data['silent_s']:.1f} s)"
         if kind == EventKind.VEHICLE_EXITED:
-            return f"vehicle {data['sysid']} process exited with status {data['status']}"
+            return f"vehicle {name} process exited with status {data['status']}"
         if kind == EventKind.VEHICLE_ADMITTED:
-            return f"vehicle {data['sysid']} admitted"
+            return f"vehicle {name} admitted"
         if kind == EventKind.VEHICLE_KIND:
-            return f"vehicle {data['sysid']} is a stock {data['kind']} autopilot: hosting its rule"
+            return f"vehicle {name} is a stock {data['kind']} autopilot: hosting its rule"
         if kind == EventKind.VEHICLE_REFUSED:
-            return f"vehicle {data['sysid']} left out: {data['reason']}"
+            return f"vehicle {name} left out: {data['reason']}"
         if kind == EventKind.VEHICLE_STATUS:
-            return f"vehicle {data['sysid']}: {data['text']}"
+            return f"vehicle {name}: {data['text']}"
         if kind == EventKind.REPLANNED:
             changes = [
-                f"{what} {', '.join(map(str, data[what]))}"
+                f"{what} {', '.join(map(vehicle_name, data[what]))}"
                 for what in ("lost", "admitted")
                 if data[what]
             ]

@@ -38,13 +38,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="K",
         help="vehicles per vehicle process (default: a process per core, at most 50 vehicles each)",
     )
+    parser.add_argument(
+        "--networks",
+        type=int,
+        metavar="K",
+        help="MAVLink networks to share the vehicles over, a UDP port of the station each "
+        "(default: as many as they need, 250 vehicles each)",
+    )
     plain = parser.add_argument_group("plain autopilots")
     plain.add_argument(
         "--plain",
         type=int,
         default=0,
         metavar="K",
-        help="the last K of the N vehicles (the highest system ids) are stock autopilots whose "
+        help="the last K of the N vehicles (the highest ids) are stock autopilots whose "
         "rule the station hosts (default 0)",
     )
     add_autopilot_options(plain, "U_max x slot rate, the speed the hosted rule needs")
@@ -66,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         plain=args.plain,
         autopilot=args.autopilot,
         max_speed=args.max_speed,
+        networks=args.networks,
     )
     live = live_observer(args)
     recorder = open_recorder(args, "udpin:127.0.0.1 (launcher)")

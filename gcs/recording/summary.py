@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 from gcs.recording.reader import Event, Recording
-from gcs.recording.wire import RawFrame
+from gcs.recording.wire import RawFrame, network_of_flags
 from gcs.report import REPORT_NAMES
 from gcs.tables import format_table
-from protocol.mavlink import dialect, is_vehicle_sysid
+from protocol.mavlink import dialect, is_vehicle_sysid, vehicle_id, vehicle_name
 
 REPORT_FIELDS = REPORT_NAMES
 """gcs.report.PhaseReport's figures, shown when phase_finished events carry them."""
@@ -80,14 +80,16 @@ def refused_counts(frames: list[RawFrame]) -> list[list]:
 
 
 def vehicle_rows(recording: Recording) -> list[list]:
-    """Per vehicle system id heard: first and last frame (s), frames, found and lost events."""
+    """Per vehicle heard (its system id, "NETWORK:SYSID" beyond the first network): first and
+    last frame (s), frames, found and lost events."""
     seen: dict[int, list] = {}
     for frame in recording.frames:
         if frame.tx or frame.dropped or not is_vehicle_sysid(frame.data[5]):
             continue
-        row = seen.get(frame.data[5])
+        key = vehicle_id(network_of_flags(frame.flags), frame.data[5])
+        row = seen.get(key)
         if row is None:
-            seen[frame.data[5]] = [frame.time_ns, frame.time_ns, 1]
+            seen[key] = [frame.time_ns, frame.time_ns, 1]
         else:
             row[1], row[2] = frame.time_ns, row[2] + 1
     events = Counter(
@@ -97,7 +99,7 @@ def vehicle_rows(recording: Recording) -> list[list]:
     )
     return [
         [
-            s,
+            vehicle_name(s),
             _seconds(recording, first),
             _seconds(recording, last),
             count,
