@@ -13,11 +13,12 @@ from mcap.reader import make_reader
 
 from gcs.recording import foxglove, schemas
 from gcs.recording.decoded import Decoder
+from gcs.recording.metadata import origin_of
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder, log_path
 from gcs.recording.wire import RAW_TOPIC, SCENE_TOPIC, parse_entries
 from protocol.errors import FormationError
-from protocol.geodetic import Origin, to_local
+from protocol.geodetic import DEFAULT_ORIGIN, Origin, to_local
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
@@ -344,6 +345,9 @@ def test_metadata_names_the_run_and_the_dialect(run: Run) -> None:
     assert meta["seed"] == "5" and meta["dialect"] == "formation"
     assert meta["origin"] == "-33.9,18.4,12.0"
     assert read_recording(run.path).origin == ORIGIN
+    assert origin_of({}) == DEFAULT_ORIGIN  # a recording made before the origin was recorded
+    with pytest.raises(FormationError, match="the recording's origin is damaged: expected LAT"):
+        origin_of({"origin": "47.4;8.5"})
     assert meta["pymavlink_version"] == "2.4.50" and meta["formation_gcs_version"]
     xml = Path(dialect.__file__).parents[1] / "formation.xml"
     assert meta["dialect_xml_sha256"] == hashlib.sha256(xml.read_bytes()).hexdigest()

@@ -14,6 +14,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
+from protocol.errors import FormationError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, parse_origin
 from protocol.mavlink import dialect
 
@@ -73,9 +74,15 @@ def origin_text(origin: Origin) -> str:
 
 
 def origin_of(metadata: Mapping[str, str]) -> Origin:
-    """The station's origin a recording names (one made before it did: the default origin)."""
+    """The station's origin a recording names (one made before it did: the default origin);
+    FormationError if it is damaged."""
     text = metadata.get("origin")
-    return DEFAULT_ORIGIN if text is None else parse_origin(text)
+    if text is None:
+        return DEFAULT_ORIGIN
+    try:
+        return parse_origin(text)
+    except FormationError as exc:
+        raise FormationError(f"the recording's origin is damaged: {exc}") from None
 
 
 def run_metadata(
