@@ -22,8 +22,8 @@ SCHEMAS = {
     SCENE_TOPIC: schemas.SCENE,
     SCENE_3D_TOPIC: foxglove.SCENE_UPDATE_SCHEMA,
 }
-"""The jsonschema (its title names it) of every channel an event or a scene goes to, but for
-the vehicles' locations."""
+"""The jsonschema (its title names it) of every channel an event or a scene goes to, except
+the vehicles' locations (see schema_of)."""
 
 
 def location_topic(vehicle: int) -> str:
