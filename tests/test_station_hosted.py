@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
+from collections import Counter
 
 import numpy as np
 from harness import from_system
@@ -21,13 +22,14 @@ from gcs.station.hosted import COMMAND_TIMEOUT_S, Handshake
 from gcs.station.observer import EventKind, NullObserver
 from gcs.station.swarm import KIND_WAIT_S, Swarm, VehicleKind
 from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, to_geodetic
-from protocol.mavlink import dialect
+from protocol.link import Link
+from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from protocol.messages import heartbeat
 from vehicle_sim.autopilot import ARDUPILOT, PX4_HOLD, PX4_OFFBOARD, PlainConfig, PlainVehicle
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 from vehicle_sim.process import open_link, serve
-from vehicle_sim.vehicle import VehicleConfig
+from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 ACCEPTED, DENIED = dialect.MAV_RESULT_ACCEPTED, dialect.MAV_RESULT_DENIED
 ARM, SET_MODE = dialect.MAV_CMD_COMPONENT_ARM_DISARM, dialect.MAV_CMD_DO_SET_MODE
@@ -213,10 +215,12 @@ class Mute(PlainVehicle):
         return [] if msg.command == SET_MODE else super()._on_command(msg, now)
 
 
-def serve_threads(vehicles, port: int, running: threading.Event) -> list[threading.Thread]:
+def serve_threads(
+    vehicles, port: int, running: threading.Event, signing_key: bytes | None = None
+) -> list[tuple[threading.Thread, Link]]:
     threads = []
     for vehicle in vehicles:
-        link = open_link(vehicle.config, f"udpout:127.0.0.1:{port}")
+        link = open_link(vehicle.config, f"udpout:127.0.0.1:{port}", signing_key)
         thread = threading.Thread(target=serve, args=(vehicle, link, running.is_set))
         thread.start()
         threads.append((thread, link))
@@ -286,3 +290,96 @@ def test_a_px4_that_falls_back_to_hold_is_asked_for_offboard_again_and_flies_on(
     (result,) = Station(hub, config, HoldOnTakeOff(px4)).run(scenario)
     assert result.report.reached and result.report.collisions == 0
     assert px4.mode == "OFFBOARD" and px4.commands["MAV_CMD_DO_SET_MODE"] >= 2
+
+
+def stop_threads(threads: list[tuple[threading.Thread, Link]], running: threading.Event) -> None:
+    running.clear()
+    for thread, link in threads:
+        thread.join(timeout=5)
+        link.close()
+
+
+def test_with_signing_own_rule_followers_take_the_states_of_a_hosted_leader():
+    key, n, rate = bytes(range(32)), 4, 10.0
+    start = random_start(n, 2)
+    now = time.monotonic()
+    own = [Vehicle(VehicleConfig(k + 1, tuple(start[k]), slot_rate=rate), now) for k in (0, 2)]
+    stock = [PlainVehicle(plain(k + 1, start[k]), now) for k in (1, 3)]
+    heard: Counter[int] = Counter()
+
+    def count(direction, time_s, peer, raw, msg) -> None:
+        if msg is not None and msg.get_type() == "FORMATION_STATE":
+            heard[msg.get_srcSystem()] += 1
+
+    signed = {"source_system": GCS_SYSID, "source_component": GCS_COMPID, "signing_key": key}
+    running = threading.Event()
+    running.set()
+    with Link("udpin:127.0.0.1:0", **signed) as hub:
+        threads = serve_threads(own + stock, hub.port, running, key)
+        for _, link in threads[:2]:
+            link.on_frame = count
+        try:
+            scenario = Scenario("line", n, 4000.0, (Step("line", Mode.LEADER, leader=1),))
+            config = StationConfig(n, slot_rate=rate, wait_s=30.0)
+            (result,) = Station(hub, config).run(scenario)
+        finally:
+            stop_threads(threads, running)
+    assert result.report.reached and result.report.collisions == 0
+    assert heard[2] > 0 and heard[4] > 0  # the hosted vehicles' states reached them
+    for _, link in threads[:2]:
+        assert link.stats.unsigned == link.stats.bad_signature == link.stats.replayed == 0
+
+
+class LoseAndReturn(NullObserver):
+    """When the first phase starts, silences one hosted vehicle; once the station declares it
+    lost, a new one of its system id (rebooted) starts where it was."""
+
+    def __init__(self, gone: PlainVehicle, running: threading.Event, port: int) -> None:
+        self.events = Events()
+        self.gone, self.running, self.port = gone, running, port
+        self.back: list[tuple[threading.Thread, Link]] = []
+        self._back_running = threading.Event()
+
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
+        self.events.event(time_s, kind, data)
+        if kind == EventKind.PHASE_STARTED:
+            self.running.clear()
+        elif kind == EventKind.VEHICLE_LOST and data["sysid"] == self.gone.sysid and not self.back:
+            again = PlainVehicle(plain(self.gone.sysid, self.gone.position), time.monotonic())
+            self._back_running.set()
+            self.back = serve_threads([again], self.port, self._back_running)
+
+    def close(self) -> None:
+        stop_threads(self.back, self._back_running)
+
+
+def test_a_hosted_vehicle_lost_and_back_is_hosted_anew_and_admitted_again(fleet, hub):
+    n, seed, rate = 4, 5, 10.0
+    start = random_start(n, seed)
+    fleet(
+        [VehicleConfig(k + 1, tuple(start[k]), seed=seed, slot_rate=rate) for k in (0, 2)], hub.port
+    )
+    fleet([plain(2, start[1])], hub.port)
+    gone = PlainVehicle(plain(4, start[3]), time.monotonic())
+    running = threading.Event()
+    running.set()
+    threads = serve_threads([gone], hub.port, running)
+    observer = LoseAndReturn(gone, running, hub.port)
+    config = StationConfig(n, slot_rate=rate, wait_s=30.0, lost_after_s=1.0, admit_after_s=1.0)
+    station = Station(hub, config, observer)
+    try:
+        steps = (
+            Step("circle", Mode.CENTER),
+            Step("line", Mode.CENTER),
+            Step("circle", Mode.CENTER),
+        )
+        results = station.run(Scenario("three", n, 6000.0, steps))
+    finally:
+        stop_threads(threads, running)
+        observer.close()
+    events = observer.events
+    assert [e["sysid"] for e in events.of(EventKind.VEHICLE_ADMITTED)] == [4]
+    assert [e["sysid"] for e in events.of(EventKind.VEHICLE_KIND)] == [2, 4, 4]
+    assert results[-1].vehicles == n and results[-1].report.reached
+    assert all(r.report.collisions == 0 for r in results)
+    assert sorted(station.host.vehicles) == [2, 4]
