@@ -34,14 +34,12 @@ from gcs.station.hosted import Host, HostedMessage
 from gcs.station.membership import (
     ADMIT_AFTER_S,
     LossPolicy,
-    admit_delay,
     leader_of,
     minimum_vehicles,
-    orders_without,
-    phase_without,
 )
 from gcs.station.messages import acknowledged, is_follow, order_messages
 from gcs.station.observer import EventKind, NullObserver, Observer
+from gcs.station.roster import Roster, StationError
 from gcs.station.swarm import STOCK_AUTOPILOTS, Swarm, Tracked, VehicleKind, is_pending
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.link import Link, Received
@@ -54,7 +52,6 @@ from protocol.mavlink import (
     dialect,
     network_of,
     vehicle_id,
-    vehicle_name,
 )
 from protocol.messages import heartbeat
 from protocol.networks import Networks
@@ -66,11 +63,6 @@ acknowledged."""
 REQUEST_PERIOD_S = 1.0
 """Arming and state requests to a vehicle that has not answered are repeated this often."""
 POLL_S = 0.05
-
-
-class StationError(Exception):
-    """The run cannot go on: too few vehicles came or are left, or a vehicle was lost under the
-    `abort` policy."""
 
 
 @dataclass(frozen=True)
@@ -117,10 +109,6 @@ class PhaseResult:
         } | self.report.as_dict()
 
 
-Planned = tuple[Phase, Formation, Orders | None]
-"""A phase to fly, its formation, and its orders if they are not the plan's own (`hole`)."""
-
-
 @dataclass
 class _Flight:
     """The phase being flown."""
@@ -153,7 +141,6 @@ class Station:
         self.observer = observer or NullObserver()
         self.networks.set_frame_hook(self.observer.frame)
         self.swarm = Swarm(config.origin)
-        self.members = []
         self.refused: Counter[str] = Counter()
         self.slot = 0
         self._check = check
@@ -167,11 +154,6 @@ class Station:
         self._tick: MAVLinkMessage | None = None
         self._tick_sent_s = 0.0
         self._scenario: Scenario | None = None
-        self._minimum = 2
-        self._lost: dict[int, float] = {}
-        """Members lost since the phase was planned, with when the loss was declared."""
-        self._admitted: dict[int, float] = {}
-        """Vehicles admitted and not yet in a plan, with when they were admitted."""
         self.host = Host(
             config.sim,
             config.seed,
@@ -180,18 +162,17 @@ class Station:
             lambda key, msg: self.networks.send(msg, key),
             self.networks.links[0].signing_key,
         )
-        self.left_out: dict[int, str] = {}
-        """Stock autopilots that refused arming or their mode (or never answered), and why."""
+        self.roster = Roster(config, self.swarm, self.host, self._event, self._clock)
 
     @property
     def members(self) -> list[int]:
         """The swarm's vehicles by id: robot i of the plan flown is members[i]."""
-        return self._members
+        return self.roster.members
 
-    @members.setter
-    def members(self, ids: list[int]) -> None:
-        self._members = ids
-        self._robot = {key: i for i, key in enumerate(ids)}
+    @property
+    def left_out(self) -> dict[int, str]:
+        """Stock autopilots that refused arming or their mode (or never answered), and why."""
+        return self.roster.left_out
 
     # -- the run ------------------------------------------------------------------------------
 
@@ -199,7 +180,7 @@ class Station:
         """Gather the vehicles, then fly every phase of the scenario with whoever is there; the
         link's counters are the last event."""
         self._scenario = scenario
-        self._minimum = self.config.min_vehicles or minimum_vehicles(scenario)
+        self.roster.minimum = self.config.min_vehicles or minimum_vehicles(scenario)
         try:
             self._gather()
             results = []
@@ -221,7 +202,7 @@ class Station:
             if count == n:
                 return True
             if self.config.wait_s is not None and self._clock() - began > self.config.wait_s:
-                if count >= self._minimum:
+                if count >= self.roster.minimum:
                     return True
                 raise StationError(
                     f"{count} of {n} vehicles ready after {self.config.wait_s:g} s of waiting"
@@ -229,7 +210,7 @@ class Station:
             return False
 
         self._wait(ready)
-        self.members = self._ready()
+        self.roster.members = self._ready()
         states = [self.swarm.vehicles[s].state for s in self.members]
         self._phase_number = max(state.phase for state in states)
         if self.config.lockstep:
@@ -239,22 +220,14 @@ class Station:
         vehicles = self.swarm.vehicles
         return [
             s
-            for s in self._wanted()
+            for s in self.roster.wanted()
             if vehicles[s].armed
             and vehicles[s].state is not None
             and (s not in self.host or self.host.ready(s))
         ]
 
-    def _wanted(self) -> list[int]:
-        present = [s for s in self.swarm.present() if s not in self.left_out]
-        return self.members or present[: self.config.vehicles]
-
     def _reported(self) -> np.ndarray:
         return self.swarm.positions(self.members)
-
-    def _flying(self) -> list[int]:
-        """The swarm's vehicles not lost since its phase was planned."""
-        return [s for s in self.members if s not in self._lost]
 
     def _fly_step(self, step: Step) -> list[PhaseResult]:
         """Fly one conversion; when vehicles are lost or admitted, its phases not yet flown are
@@ -270,7 +243,8 @@ class Station:
             results.append(result)
             if not result.interrupted:
                 done.add(planned[0].kind)
-            changed, holed = self._change_members(planned, result.interrupted)
+            flown = self._flight.orders
+            changed, holed = self.roster.change(planned, result.interrupted, flown)
             if changed:
                 phases = self._phases(step, leader, done)
             planned = holed or next(phases, None)
@@ -280,55 +254,10 @@ class Station:
         """The step's phases not done yet, planned for the swarm as it is when the first is
         asked for; the operator's leader (a vehicle id) leads while it flies."""
         formation = formations.make(step.formation, len(self.members), self._scenario.area)
-        index = self._robot.get(leader)
+        index = self.roster.robot.get(leader)
         for phase in phases_of(dataclasses.replace(step, leader=index), formation, self._reported):
             if phase.kind not in done:
                 yield phase, formation, None
-
-    def _change_members(self, planned: Planned, interrupted: bool) -> tuple[bool, Planned | None]:
-        """Take the lost vehicles out of the swarm and the admitted ones in. Returns whether the
-        swarm changed, and under the `hole` policy the interrupted phase with the lost vehicles'
-        slots empty."""
-        admitted = self._admitted
-        if not self._lost and not admitted:
-            return False, None
-        lost = sorted(self._lost)
-        members = sorted((set(self.members) - set(lost)) | set(admitted))
-        if len(members) < self._minimum:
-            raise StationError(
-                f"{len(members)} left after losing vehicle(s) {', '.join(map(str, lost))}: "
-                f"the run needs at least {self._minimum} vehicles (--min-vehicles)"
-            )
-        holed = None
-        if self.config.on_loss == LossPolicy.HOLE and interrupted and not admitted:
-            holed = self._without(planned, lost)
-        detected = min([*self._lost.values(), *admitted.values()])
-        self._event(
-            EventKind.REPLANNED,
-            {
-                "lost": lost,
-                "admitted": sorted(admitted),
-                "policy": self.config.on_loss,
-                "vehicles": len(members),
-                "hole": holed is not None,
-                "after_s": self._clock() - detected,
-            },
-        )
-        self.members = members
-        self._lost, self._admitted = {}, {}
-        return True, holed
-
-    def _without(self, planned: Planned, lost: list[int]) -> Planned:
-        """The `hole` policy: the phase flown on by the others, the lost vehicles' slots empty."""
-        phase, formation, orders = planned
-        orders = orders or self._flight.orders
-        for key in reversed(lost):
-            robot = self._robot[key]
-            phase, orders = phase_without(phase, robot), orders_without(orders, robot)
-        kept = [s for s in self.members if s not in lost]
-        positions = self.swarm.positions(kept)
-        cost = float(np.sum((goals(orders, positions) - positions) ** 2))
-        return dataclasses.replace(phase, estimated_cost=cost), formation, orders
 
     def _fly(self, phase: Phase, formation: Formation, orders: Orders | None) -> PhaseResult:
         began, sim = self._clock(), self.config.sim
@@ -361,11 +290,11 @@ class Station:
         calm = slots = 0
         fly_slot = self._lockstep_slot if self.config.lockstep else self._realtime_slot
         next_slot_s = self._clock()
-        while slots < sim.max_slots and calm < sim.hold and not self._interrupting():
+        while slots < sim.max_slots and calm < sim.hold and not self.roster.interrupting():
             next_slot_s += 1.0 / self.config.slot_rate
             calm = calm + 1 if fly_slot(flight, next_slot_s) else 0
             slots += 1
-        interrupted = self._interrupting()
+        interrupted = self.roster.interrupting()
         final = self._reported()
         reached = calm >= sim.hold and not interrupted
         report = flight.tally.report(
@@ -374,12 +303,6 @@ class Station:
         result = PhaseResult(report, self._clock() - began, len(self.members), interrupted)
         self._event(EventKind.PHASE_FINISHED, {"phase": flight.number} | result.as_dict())
         return result
-
-    def _interrupting(self) -> bool:
-        """Whether the phase must end: a vehicle was lost, or one was admitted (`replan`)."""
-        return bool(self._lost) or (
-            self.config.on_loss == LossPolicy.REPLAN and bool(self._admitted)
-        )
 
     def _plan_data(self, flight: _Flight) -> dict:
         arrangement = flight.phase.arrangement
@@ -405,7 +328,7 @@ class Station:
     def _orders(self) -> list[tuple[int, MAVLinkMessage]]:
         """Each flying vehicle's order for the phase."""
         pairs = zip(self.members, self._flight.messages, strict=True)
-        return [(s, m) for s, m in pairs if s not in self._lost]
+        return [(s, m) for s, m in pairs if s not in self.roster.lost]
 
     def _observe_slot(self, flight: _Flight) -> None:
         """The slot's positions: who gets whose state, tally and scene."""
@@ -441,16 +364,16 @@ class Station:
         for key in hosted:
             self.host.deliver(key, self._tick, now)
         self.host.decide(hosted, now, {})
-        self._wait(lambda: all(vehicles[s].decided(slot) for s in self._flying()))
+        self._wait(lambda: all(vehicles[s].decided(slot) for s in self.roster.flying()))
         self._tick = None
         self.slot += 1
-        return all(vehicles[s].settled() for s in self._flying())
+        return all(vehicles[s].settled() for s in self.roster.flying())
 
     def _realtime_slot(self, flight: _Flight, until_s: float) -> bool:
         """Let the vehicles run until the slot's end, then sample the swarm."""
-        while self._clock() < until_s and not self._interrupting():
+        while self._clock() < until_s and not self.roster.interrupting():
             self._service(min(until_s - self._clock(), POLL_S))
-        if self._interrupting():
+        if self.roster.interrupting():
             return False
         self._observe_slot(flight)
         self.slot += 1
@@ -477,28 +400,15 @@ class Station:
         now = self._clock()
         if self._heartbeat.due(now, HEARTBEAT_PERIOD_S):
             self.networks.broadcast(heartbeat(dialect.MAV_TYPE_GCS))
-        self._find_lost(now)
+        self.roster.find_lost(now)
         self._classify(now)
         self._take_hosted(self.host.service(now, self.swarm.vehicles))
-        self._leave_out_refused(now)
-        self._admit(now)
+        self.roster.leave_out_refused(now)
+        self.roster.admit(now)
         self._ask_vehicles(now)
         self._stream_orders()
         self._repeat_tick(now)
         self._check()
-
-    def _find_lost(self, now: float) -> None:
-        for vehicle in self.swarm.newly_lost(now, self.config.lost_after_s):
-            silent = now - vehicle.heard_s
-            self._event(EventKind.VEHICLE_LOST, {"sysid": vehicle.id, "silent_s": silent})
-            self._admitted.pop(vehicle.id, None)
-            self.host.remove(vehicle.id)  # if it comes back, it is told apart and hosted anew
-            if vehicle.id not in self._robot or vehicle.id in self._lost:
-                continue
-            if self.config.on_loss == LossPolicy.ABORT:
-                name = vehicle_name(vehicle.id)
-                raise StationError(f"vehicle {name} lost: silent for {silent:.1f} s")
-            self._lost[vehicle.id] = now
 
     def _classify(self, now: float) -> None:
         """Host the rule of every vehicle found to be a stock autopilot."""
@@ -508,7 +418,7 @@ class Station:
             self._take_hosted(self.host.add(vehicle, now))
 
     def _hosted_flying(self) -> list[int]:
-        return [s for s in self._flying() if s in self.host]
+        return [s for s in self.roster.flying() if s in self.host]
 
     def _telemetry(self) -> dict[int, tuple[float, float]]:
         """Where the hosted vehicles report being."""
@@ -521,46 +431,6 @@ class Station:
             vehicle = self.swarm.hosted(key, msg)
             if msg.get_type() == "FORMATION_STATE":
                 self._on_state(vehicle, msg)
-
-    def _leave_out_refused(self, now: float) -> None:
-        """A stock autopilot that refused arming or its mode, or never answered, is left out
-        (if it flies, as a lost vehicle is: the phase is planned again without it)."""
-        for key, reason in self.host.failures().items():
-            if key in self.left_out:
-                continue
-            self.left_out[key] = reason
-            self._event(EventKind.VEHICLE_REFUSED, {"sysid": key, "reason": reason})
-            if key in self._robot and key not in self._lost:
-                self._lost[key] = now
-
-    def _room(self) -> int:
-        """How many more vehicles the swarm takes."""
-        return self.config.vehicles - len(self._flying()) - len(self._admitted)
-
-    def _candidates(self, now: float) -> list[int]:
-        """Vehicles outside the swarm heard steadily for long enough to be admitted."""
-        if not self.members or self._room() <= 0:
-            return []
-        return [
-            s
-            for s in self.swarm.present()
-            if s not in self._robot
-            and s not in self._admitted
-            and s not in self.left_out
-            and self._steady(s, now)
-        ]
-
-    def _steady(self, key: int, now: float) -> bool:
-        vehicle = self.swarm.vehicles[key]
-        return now - vehicle.found_s >= admit_delay(self.config.admit_after_s, vehicle.losses)
-
-    def _admit(self, now: float) -> None:
-        """Admit steady candidates once armed and with a fresh state, while there is room."""
-        for key in self._candidates(now)[: self._room()]:
-            vehicle = self.swarm.vehicles[key]
-            if vehicle.armed and vehicle.state is not None:
-                self._admitted[key] = now
-                self._event(EventKind.VEHICLE_ADMITTED, {"sysid": key})
 
     def _on_frame(self, received: Received) -> None:
         msg = received.msg
@@ -584,8 +454,8 @@ class Station:
 
     def _on_state(self, vehicle: Tracked, msg: MAVLinkMessage) -> None:
         """A vehicle's FORMATION_STATE (or a hosted one's): counted, relayed in real time."""
-        if vehicle.id not in self._robot and self.members:
-            if self._room() <= 0:
+        if vehicle.id not in self.roster.robot and self.members:
+            if self.roster.room() <= 0:
                 self._refuse("state from a vehicle outside the swarm", msg, vehicle.network)
             return
         self._count_move(vehicle, msg)
@@ -610,13 +480,13 @@ class Station:
         if msg.slot <= flight.counted[vehicle.id]:
             return
         flight.counted[vehicle.id] = msg.slot
-        robot = self._robot[vehicle.id]
+        robot = self.roster.robot[vehicle.id]
         flight.tally.moved(robot, float(np.hypot(msg.next_x - msg.x, msg.next_y - msg.y)))
 
     def _ask_vehicles(self, now: float) -> None:
         """Arm the vehicles that will fly or may join; ask for a state from those that sent none
         yet."""
-        for key in self._wanted() + self._candidates(now):
+        for key in self.roster.wanted() + self.roster.candidates(now):
             vehicle = self.swarm.vehicles[key]
             answered = vehicle.armed and vehicle.state is not None
             if answered or now - self._asked.get(key, -np.inf) < REQUEST_PERIOD_S:
@@ -643,7 +513,7 @@ class Station:
         if flight is None:
             return
         for i, (key, order) in enumerate(zip(self.members, flight.messages, strict=True)):
-            if key in self._lost or now - flight.sent_s[i] < ORDER_PERIOD_S:
+            if key in self.roster.lost or now - flight.sent_s[i] < ORDER_PERIOD_S:
                 continue
             vehicle = self.swarm.vehicles[key]
             if is_follow(order) and acknowledged(vehicle, order) and not vehicle.holding():
@@ -659,7 +529,7 @@ class Station:
         if self._tick is None or now - self._tick_sent_s < self.config.retry_s:
             return
         self._tick_sent_s = now
-        for key in self._flying():
+        for key in self.roster.flying():
             if key in self.host:
                 continue
             if not self.swarm.vehicles[key].decided(self._tick.slot):

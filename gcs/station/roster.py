@@ -1,0 +1,187 @@
+"""Who flies: the swarm's members (robot i of the plan flown is members[i]), those lost since the
+plan, those admitted and not yet planned for, the stock autopilots left out, and how vehicles
+come and go between plans (docs/faults.md). The station asks it every turn of its loop."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gcs.formations import Formation
+from gcs.orders import Orders, goals
+from gcs.plan import Phase
+from gcs.station.hosted import Host
+from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
+from gcs.station.observer import EventKind
+from gcs.station.swarm import Swarm
+from protocol.mavlink import vehicle_name
+
+if TYPE_CHECKING:
+    from gcs.station.loop import StationConfig
+
+Planned = tuple[Phase, Formation, Orders | None]
+"""A phase to fly, its formation, and its orders if they are not the plan's own (`hole`)."""
+
+
+class StationError(Exception):
+    """The run cannot go on: too few vehicles came or are left, or a vehicle was lost under the
+    `abort` policy."""
+
+
+class Roster:
+    """The station's members and the vehicles that join or leave them. `event(kind, data)`
+    tells the station's observer; `clock` is the station's."""
+
+    def __init__(
+        self,
+        config: StationConfig,
+        swarm: Swarm,
+        host: Host,
+        event: Callable[[EventKind, dict], None],
+        clock: Callable[[], float],
+    ) -> None:
+        self.config, self.swarm, self.host = config, swarm, host
+        self._event, self._clock = event, clock
+        self.members = []
+        self.minimum = 2
+        """Fewer members ends the run."""
+        self.lost: dict[int, float] = {}
+        """Members lost since the phase was planned, with when the loss was declared."""
+        self.admitted: dict[int, float] = {}
+        """Vehicles admitted and not yet in a plan, with when they were admitted."""
+        self.left_out: dict[int, str] = {}
+        """Stock autopilots that refused arming or their mode (or never answered), and why."""
+
+    @property
+    def members(self) -> list[int]:
+        """The swarm's vehicles by id: robot i of the plan flown is members[i]."""
+        return self._members
+
+    @members.setter
+    def members(self, ids: list[int]) -> None:
+        self._members = ids
+        self.robot = {key: i for i, key in enumerate(ids)}
+        """Each member's robot index."""
+
+    def wanted(self) -> list[int]:
+        """The members, or before the first plan the lowest ids present, as many as fly."""
+        present = [s for s in self.swarm.present() if s not in self.left_out]
+        return self.members or present[: self.config.vehicles]
+
+    def flying(self) -> list[int]:
+        """The members not lost since the phase was planned."""
+        return [s for s in self.members if s not in self.lost]
+
+    def interrupting(self) -> bool:
+        """Whether the phase must end: a vehicle was lost, or one was admitted (`replan`)."""
+        return bool(self.lost) or (self.config.on_loss == LossPolicy.REPLAN and bool(self.admitted))
+
+    def room(self) -> int:
+        """How many more vehicles the swarm takes."""
+        return self.config.vehicles - len(self.flying()) - len(self.admitted)
+
+    # -- every turn of the loop ---------------------------------------------------------------
+
+    def find_lost(self, now: float) -> None:
+        """Vehicles silent for lost_after_s: no longer hosted, and members lost (or the run
+        ends, under `abort`)."""
+        for vehicle in self.swarm.newly_lost(now, self.config.lost_after_s):
+            silent = now - vehicle.heard_s
+            self._event(EventKind.VEHICLE_LOST, {"sysid": vehicle.id, "silent_s": silent})
+            self.admitted.pop(vehicle.id, None)
+            self.host.remove(vehicle.id)  # if it comes back, it is told apart and hosted anew
+            if vehicle.id not in self.robot or vehicle.id in self.lost:
+                continue
+            if self.config.on_loss == LossPolicy.ABORT:
+                name = vehicle_name(vehicle.id)
+                raise StationError(f"vehicle {name} lost: silent for {silent:.1f} s")
+            self.lost[vehicle.id] = now
+
+    def leave_out_refused(self, now: float) -> None:
+        """A stock autopilot that refused arming or its mode, or never answered, is left out
+        (if it flies, as a lost vehicle is: the phase is planned again without it)."""
+        for key, reason in self.host.failures().items():
+            if key in self.left_out:
+                continue
+            self.left_out[key] = reason
+            self._event(EventKind.VEHICLE_REFUSED, {"sysid": key, "reason": reason})
+            if key in self.robot and key not in self.lost:
+                self.lost[key] = now
+
+    def candidates(self, now: float) -> list[int]:
+        """Vehicles outside the swarm heard steadily for long enough to be admitted."""
+        if not self.members or self.room() <= 0:
+            return []
+        return [
+            s
+            for s in self.swarm.present()
+            if s not in self.robot
+            and s not in self.admitted
+            and s not in self.left_out
+            and self._steady(s, now)
+        ]
+
+    def _steady(self, key: int, now: float) -> bool:
+        vehicle = self.swarm.vehicles[key]
+        return now - vehicle.found_s >= admit_delay(self.config.admit_after_s, vehicle.losses)
+
+    def admit(self, now: float) -> None:
+        """Admit steady candidates once armed and with a fresh state, while there is room."""
+        for key in self.candidates(now)[: self.room()]:
+            vehicle = self.swarm.vehicles[key]
+            if vehicle.armed and vehicle.state is not None:
+                self.admitted[key] = now
+                self._event(EventKind.VEHICLE_ADMITTED, {"sysid": key})
+
+    # -- between phases -----------------------------------------------------------------------
+
+    def change(
+        self, planned: Planned, interrupted: bool, flown: Orders
+    ) -> tuple[bool, Planned | None]:
+        """Take the lost vehicles out of the swarm and the admitted ones in. Returns whether the
+        swarm changed, and under the `hole` policy the interrupted phase (whose orders were
+        `flown`) with the lost vehicles' slots empty."""
+        admitted = self.admitted
+        if not self.lost and not admitted:
+            return False, None
+        lost = sorted(self.lost)
+        members = sorted((set(self.members) - set(lost)) | set(admitted))
+        if len(members) < self.minimum:
+            names = ", ".join(map(vehicle_name, lost))
+            raise StationError(
+                f"{len(members)} left after losing vehicle(s) {names}: "
+                f"the run needs at least {self.minimum} vehicles (--min-vehicles)"
+            )
+        holed = None
+        if self.config.on_loss == LossPolicy.HOLE and interrupted and not admitted:
+            holed = self._without(planned, lost, flown)
+        detected = min([*self.lost.values(), *admitted.values()])
+        self._event(
+            EventKind.REPLANNED,
+            {
+                "lost": lost,
+                "admitted": sorted(admitted),
+                "policy": self.config.on_loss,
+                "vehicles": len(members),
+                "hole": holed is not None,
+                "after_s": self._clock() - detected,
+            },
+        )
+        self.members = members
+        self.lost, self.admitted = {}, {}
+        return True, holed
+
+    def _without(self, planned: Planned, lost: list[int], flown: Orders) -> Planned:
+        """The `hole` policy: the phase flown on by the others, the lost vehicles' slots empty."""
+        phase, formation, orders = planned
+        orders = orders or flown
+        for key in reversed(lost):
+            robot = self.robot[key]
+            phase, orders = phase_without(phase, robot), orders_without(orders, robot)
+        kept = [s for s in self.members if s not in lost]
+        positions = self.swarm.positions(kept)
+        cost = float(np.sum((goals(orders, positions) - positions) ** 2))
+        return dataclasses.replace(phase, estimated_cost=cost), formation, orders
