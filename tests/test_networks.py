@@ -11,6 +11,7 @@ from harness import receive
 
 from gcs.recording.reader import read_recording
 from gcs.recording.wire import network_of_flags
+from gcs.station.swarm import REFUSED_OTHER_NETWORK, Swarm
 from protocol.errors import FormationError
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect, vehicle_id
@@ -155,3 +156,13 @@ def test_one_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path):
     assert all(p["reached"] and p["collisions"] == 0 and p["vehicles"] == 8 for p in phases)
     recording = read_recording(log)
     assert {network_of_flags(f.flags) for f in recording.frames} == {0, 1}
+
+
+def test_the_station_refuses_a_state_that_names_another_network():
+    swarm = Swarm()
+    beat = heartbeat(dialect.MAV_TYPE_QUADROTOR)
+    beat.pack(dialect.MAVLink(None, srcSystem=1, srcComponent=VEHICLE_COMPID))
+    swarm.heard(beat, 0.0, network=1)
+    assert swarm.heard(state_from(0, 1, 5.0), 0.1, network=1)[0] == REFUSED_OTHER_NETWORK
+    assert swarm.heard(state_from(1, 1, 5.0), 0.2, network=1)[0] is None
+    assert swarm.vehicles[257].state.x == 5.0

@@ -29,6 +29,9 @@ from protocol.mavlink import (
 
 REFUSED_UNKNOWN = "from an unknown system"
 REFUSED_NOT_FINITE = "not finite"
+REFUSED_OTHER_NETWORK = "naming another network"
+"""A state whose `network` is not the one it came in on: relayed, it would pass for another
+vehicle's (a vehicle started with the wrong --network)."""
 
 KIND_WAIT_S = 2.5
 """A PX4 or ArduPilot heartbeat with no FORMATION_STATE for this long is a stock autopilot: the
@@ -146,8 +149,9 @@ class Swarm:
     ) -> tuple[str | None, Tracked | None]:
         """Bookkeeping for one accepted frame (from `network`), and the news: "found" for a
         vehicle's first heartbeat, or its first frame after it was lost (its old state, position
-        and kind are then forgotten); REFUSED_UNKNOWN or REFUSED_NOT_FINITE for a state it will
-        not use, else None; with the vehicle it came from, if known."""
+        and kind are then forgotten); REFUSED_UNKNOWN, REFUSED_NOT_FINITE or
+        REFUSED_OTHER_NETWORK for a state it will not use, else None; with the vehicle it came
+        from, if known."""
         key = vehicle_id(network, msg.get_srcSystem())
         vehicle = self.vehicles.get(key)
         news = None
@@ -183,6 +187,8 @@ class Swarm:
         elif kind == "FORMATION_STATE":
             if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.next_x, msg.next_y)):
                 return REFUSED_NOT_FINITE, vehicle
+            if msg.network != network:
+                return REFUSED_OTHER_NETWORK, vehicle
             vehicle.state = msg
             vehicle.kind = VehicleKind.OWN_RULE
         return news, vehicle
