@@ -1,15 +1,25 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from protocol.errors import FormationError
 from vehicle_sim import noise
-from vehicle_sim.follower_rule import Neighbours, candidate_steps, follower_moves, holds
+from vehicle_sim.follower_rule import (
+    Neighbours,
+    candidate_steps,
+    follower_moves,
+    holds,
+    slot_moves,
+    slowed,
+)
 from vehicle_sim.params import RuleParams
 from vehicle_sim.sensing import sense, sense_goals
 
 RULE = RuleParams()
+NO_GIVING_WAY = RuleParams(give_way=0.0)
 
 
 def around(vectors, ids, present=None, arrived=None) -> tuple[np.ndarray, Neighbours]:
@@ -75,13 +85,13 @@ def test_no_step_is_longer_than_u_max(x, y, u_max, rings, sectors):
     assert (np.linalg.norm(steps, axis=-1) <= u_max * (1 + 1e-12)).all()
 
 
-def blocked(to_goal, obstacles, own_id=5, other_ids=None):
+def blocked(to_goal, obstacles, own_id=5, other_ids=None, params=RULE):
     """The move of robot own_id with neighbours at the given relative positions."""
     obstacles = np.array([obstacles], dtype=float)
     k = obstacles.shape[1]
     ids = np.array([other_ids if other_ids is not None else [9] * k])
     move, _ = follower_moves(
-        np.array([own_id]), np.array([to_goal], dtype=float), *around(obstacles, ids), RULE
+        np.array([own_id]), np.array([to_goal], dtype=float), *around(obstacles, ids), params
     )
     return move[0]
 
@@ -90,9 +100,9 @@ def test_a_blocked_step_detours_to_the_next_sector_then_the_previous_then_waits(
     to_goal = np.array([0.0, -50.0])
     steps, _ = candidate_steps(np.array([to_goal]), RULE)
     inward, ccw, cw = steps[0]
-    assert blocked(to_goal, [inward]) == pytest.approx(ccw)
-    assert blocked(to_goal, [inward, ccw]) == pytest.approx(cw)
-    assert (blocked(to_goal, [inward, ccw, cw]) == 0).all()
+    assert blocked(to_goal, [inward], params=NO_GIVING_WAY) == pytest.approx(ccw)
+    assert blocked(to_goal, [inward, ccw], params=NO_GIVING_WAY) == pytest.approx(cw)
+    assert (blocked(to_goal, [inward, ccw, cw], params=NO_GIVING_WAY) == 0).all()
 
 
 def test_the_higher_id_yields_to_the_lower_id():
@@ -152,6 +162,7 @@ def test_noise_is_keyed_not_ordered():
         ({"measurements": 0}, "measurements"),
         ({"l0": 300.0}, "l0"),
         ({"sigma": float("nan")}, "finite"),
+        ({"give_way": -1.0}, "give way"),
     ],
 )
 def test_nonsense_parameters_are_refused(change, message):
@@ -186,3 +197,76 @@ def test_an_arrived_neighbour_with_the_right_of_way_is_kept_only_the_safety_dist
     stopped, _ = follower_moves(*own, *around(obstacle, [[3]], arrived=np.array([[True]])), RULE)
     assert moving[0] != pytest.approx(inward)
     assert stopped[0] == pytest.approx(inward)
+
+
+def fly(positions, goals, params: RuleParams, slots: int, seed: int = 0):
+    """Vehicles 1..n, each knowing all the others as they were relayed (arrived included), for up
+    to `slots` slots: the slots until all arrived (None: not by then), and the smallest distance
+    between two of them after any slot."""
+    positions, goals = np.array(positions, float), np.array(goals, float)
+    n = len(positions)
+    ids = np.arange(1, n + 1)
+    others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+    arrived, closest = np.zeros(n, bool), np.inf
+    for slot in range(slots):
+        known = Neighbours(
+            ids[others], positions[others], np.ones(others.shape, bool), arrived[others]
+        )
+        moves, arrived = slot_moves(
+            ids, positions, goals, known, slot=slot, seed=seed, params=params
+        )
+        positions = positions + moves
+        gaps = np.linalg.norm(positions[:, None] - positions[None, :], axis=-1)
+        closest = min(closest, gaps[~np.eye(n, dtype=bool)].min())
+        if arrived.all():
+            return slot + 1, closest
+    return None, closest
+
+
+# Seen in the paper scenario at 250 vehicles (seed 0, square to circle): vehicle 2 waits on the
+# goal of vehicle 1, which has the right of way and cannot reach its goal past it.
+DEADLOCK = ([[0.0, 0.0], [5.3, 2.5]], [[5.1, 3.6], [9.0, 12.6]])
+EXACT = RuleParams(sigma=0.0, bearing_sigma=0.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_vehicle_on_the_goal_of_a_lower_id_waited_for_good_and_now_gives_way(seed):
+    for params in (RULE, EXACT):
+        before = replace(params, give_way=0.0)  # the rule of before
+        assert fly(*DEADLOCK, before, 500, seed)[0] is None
+        slots, closest = fly(*DEADLOCK, params, 500, seed)
+        assert slots is not None and slots < 20
+        assert closest > params.safety - 10 * params.sigma / np.sqrt(params.measurements)
+
+
+def test_near_a_higher_id_a_step_is_at_most_a_ring_width():
+    to_goal = np.array([[400.0, 0.0]])  # outside R_m: a step of U_max
+    for other, distance, short in [(2, 9.0, True), (2, 30.0, False), (0, 9.0, False)]:
+        vectors, known = around([[[0.0, distance]]], [[other]])
+        assert slowed(np.array([1]), np.array([[distance]]), known, RULE)[0] == short
+        move, _ = follower_moves(np.array([1]), to_goal, vectors, known, RULE)
+        expected = RULE.ring_width if short else RULE.u_max
+        assert np.linalg.norm(move[0]) == pytest.approx(expected)
+    vectors, known = around([[[0.0, 9.0]]], [[2]])
+    move, _ = follower_moves(np.array([1]), to_goal, vectors, known, NO_GIVING_WAY)
+    assert np.linalg.norm(move[0]) == pytest.approx(RULE.u_max)
+
+
+coordinate = st.floats(-25, 25)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.tuples(coordinate, coordinate), min_size=2, max_size=4),
+    st.lists(st.tuples(st.floats(-60, 60), st.floats(-60, 60)), min_size=4, max_size=4),
+    st.integers(0, 1000),
+)
+def test_no_pair_ends_a_slot_closer_than_the_safety_distance(positions, goals, slot):
+    """Exact sensing, nobody arrived: whoever moves, gives way or passes, pairs at least `safety`
+    apart stay so."""
+    positions = np.array(positions)
+    gaps = np.linalg.norm(positions[:, None] - positions[None, :], axis=-1)
+    apart = ~np.eye(len(positions), dtype=bool)
+    assume(gaps[apart].min() >= EXACT.safety)
+    _, closest = fly(positions, goals[: len(positions)], EXACT, 1, seed=slot)
+    assert closest >= EXACT.safety - 1e-6

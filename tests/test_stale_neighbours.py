@@ -30,7 +30,7 @@ from vehicle_sim.options import add_rule_options, rule_arguments, rule_params
 from vehicle_sim.params import RuleParams, sensing_radius
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
-RULE = RuleParams()
+RULE = RuleParams(give_way=0.0)  # the ages alone (docs/follower-rule.md#giving-way)
 U_MAX, SAFETY = RULE.u_max, RULE.safety
 AHEAD = np.array([400.0, 0.0])
 """A goal outside R_m: the preferred step is U_max along +x, the detours U_max along -y, +y."""
@@ -77,7 +77,7 @@ def test_with_every_age_zero_the_rule_is_the_fresh_rule():
 
 
 def test_a_too_stale_neighbour_within_reach_makes_it_wait_one_out_of_reach_does_not():
-    strict = RuleParams(stale_slots=1)
+    strict = RuleParams(stale_slots=1, give_way=0.0)
     # 12 m behind, two slots old: every step away ends 17 m from it, beyond 5 + 10 m, but it
     # could be anywhere within 10 m of where it was: too stale to steer around.
     assert move_of([-12.0, 0.0], age=2) == pytest.approx([U_MAX, 0.0])
@@ -130,7 +130,8 @@ def test_a_vehicle_process_is_given_the_stale_limit_of_its_ground_station():
 
 def flying(sysid: int = 5, lockstep: bool = False) -> Vehicle:
     """Armed at the origin, flying toward a goal far along +x, no neighbour heard yet."""
-    vehicle = Vehicle(VehicleConfig(sysid=sysid, start=(0.0, 0.0), lockstep=lockstep), 0.0)
+    config = VehicleConfig(sysid=sysid, start=(0.0, 0.0), lockstep=lockstep, rule=RULE)
+    vehicle = Vehicle(config, 0.0)
     arm = dialect.MAVLink_command_long_message(
         sysid, 1, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
     )

@@ -685,7 +685,7 @@ def test_its_own_relayed_state_is_ignored():
 def test_a_neighbour_with_the_right_of_way_makes_it_wait_unless_settled_or_stale(
     flags, decided_at, waits
 ):
-    vehicle = arm(make(5))
+    vehicle = arm(make(5, rule=RuleParams(give_way=0.0)))  # giving way would back it off
     send(vehicle, position_target(5, 100.0, 20.0))
     send(vehicle, state_of(START[0] + 7.0, START[1], flags), source=1)
     state = vehicle.decide(decided_at)

@@ -18,6 +18,11 @@ process for itself (m = 1). What the paper leaves open, decided here (docs/follo
   goal with the right of way could block another for good. If it does step again (a later
   estimate put it outside its innermost ring) the pair can end min(ring width, U_max) closer.
 - With `latch`, a robot whose goal is fixed and that has arrived is held: it stays put.
+- Giving way (`give_way`): near a higher id a robot steps at most a ring width, and a robot that
+  would wait keeps only `safety` plus a ring width from a lower id that is that near and has not
+  arrived; if it would wait even so, it backs off a ring width from the nearest of those. Without
+  it, a robot waiting on the goal of a lower id that cannot reach its goal past it, or that
+  comes head on, waits for good (docs/follower-rule.md#giving-way).
 - A neighbour's state a slots old: it may have moved U_max a since, so the margin to it grows by
   U_max a. Older than `stale_slots`, it is too stale to steer around: the robot waits while it
   could be within reach. A neighbour that may have left the sensing range since (the GCS relays
@@ -102,14 +107,71 @@ def forgotten(positions: np.ndarray, neighbours: Neighbours, params: RuleParams)
     return neighbours.present & (distance + params.u_max * ages > sensing_radius(params))
 
 
-def margins(ids: np.ndarray, neighbours: Neighbours, params: RuleParams) -> np.ndarray:
-    """(m, k): how far a step must end from each neighbour's last known position: `safety`, plus
-    U_max if it has the right of way and may move this slot, plus U_max per slot of its age."""
+def _ages(neighbours: Neighbours) -> np.ndarray | int:
+    return 0 if neighbours.ages is None else neighbours.ages
+
+
+def _right_of_way(ids: np.ndarray, neighbours: Neighbours) -> np.ndarray:
+    """(m, k): the neighbours with a lower id that have not arrived: they may move this slot."""
     may_move = neighbours.ids < np.asarray(ids)[:, None]
-    if neighbours.arrived is not None:
-        may_move = may_move & ~neighbours.arrived
-    margin = params.safety + np.where(may_move, params.u_max, 0.0)
-    return margin if neighbours.ages is None else margin + params.u_max * neighbours.ages
+    return may_move if neighbours.arrived is None else may_move & ~neighbours.arrived
+
+
+def margins(
+    ids: np.ndarray,
+    neighbours: Neighbours,
+    params: RuleParams,
+    passing: np.ndarray | None = None,
+) -> np.ndarray:
+    """(m, k): how far a step must end from each neighbour's last known position: `safety`, plus
+    U_max if it has the right of way and may move this slot (a ring width if it is `passing`:
+    slowed), plus U_max per slot of its age."""
+    reach = np.where(_right_of_way(ids, neighbours), params.u_max, 0.0)
+    if passing is not None:
+        reach = np.where(passing, params.ring_width, reach)
+    return params.safety + reach + params.u_max * _ages(neighbours)
+
+
+def slowed(
+    ids: np.ndarray, distance: np.ndarray, neighbours: Neighbours, params: RuleParams
+) -> np.ndarray:
+    """(m,): the robots that step at most a ring width this slot: those that may be within
+    `give_way` of a higher id, by their estimate or by its (ten standard deviations of the range
+    error apart). distance (m, k): the sensed distances to the neighbours."""
+    if params.give_way == 0:
+        return np.zeros(len(distance), bool)
+    higher = neighbours.present & (neighbours.ids > np.asarray(ids)[:, None])
+    reach = params.give_way + 10 * params.sigma / np.sqrt(params.measurements)
+    return (higher & (distance - params.u_max * _ages(neighbours) < reach)).any(axis=1)
+
+
+def passable(
+    ids: np.ndarray, distance: np.ndarray, neighbours: Neighbours, params: RuleParams
+) -> np.ndarray:
+    """(m, k): the lower ids that have not arrived and are within `give_way` wherever they moved
+    since their state: they are `slowed` by this robot, so it may pass them closer."""
+    near = distance + params.u_max * _ages(neighbours) < params.give_way
+    return neighbours.present & _right_of_way(ids, neighbours) & near
+
+
+def backing_off(
+    to_neighbours: np.ndarray, distance: np.ndarray, passing: np.ndarray, params: RuleParams
+) -> np.ndarray:
+    """(m, 1, 2): a ring width straight away from the nearest of the lower ids a robot passes,
+    the step it has left if it would still wait: a robot in the way of a lower id that comes
+    head on makes room for it."""
+    rows = np.arange(len(distance))
+    nearest = np.argmin(np.where(passing, distance, np.inf), axis=1)
+    away = -to_neighbours[rows, nearest] / np.maximum(distance[rows, nearest], 1e-300)[:, None]
+    return (params.ring_width * away)[:, None, :]
+
+
+def _unsafe(
+    steps: np.ndarray, to_neighbours: np.ndarray, margin: np.ndarray, present: np.ndarray
+) -> np.ndarray:
+    """(m, s): which of every robot's s steps end within the margin of a neighbour."""
+    gap = np.linalg.norm(steps[:, :, None, :] - to_neighbours[:, None, :, :], axis=-1)
+    return ((gap < margin[:, None, :]) & present[:, None, :]).any(axis=2)
 
 
 def follower_moves(
@@ -129,9 +191,18 @@ def follower_moves(
     steps, arrived = candidate_steps(to_goal, params)
     if held is not None:
         arrived = arrived | held
+    distance = np.linalg.norm(to_neighbours, axis=-1)
+    slow = slowed(ids, distance, neighbours, params)[:, None, None]
+    # The preferred step is a ring width up to rounding: it stays as it is.
+    steps = np.where(slow, _cap(steps, params.ring_width * (1 + 1e-9)), steps)
     margin = margins(ids, neighbours, params)
-    gap = np.linalg.norm(steps[:, :, None, :] - to_neighbours[:, None, :, :], axis=-1)
-    unsafe = ((gap < margin[:, None, :]) & neighbours.present[:, None, :]).any(axis=2)
+    unsafe = _unsafe(steps, to_neighbours, margin, neighbours.present)
+    passing = passable(ids, distance, neighbours, params) & unsafe.all(axis=1)[:, None]
+    if passing.any():
+        margin = margins(ids, neighbours, params, passing)
+        steps = np.concatenate([steps, backing_off(to_neighbours, distance, passing, params)], 1)
+        unsafe = _unsafe(steps, to_neighbours, margin, neighbours.present)
+        unsafe[:, 3] |= ~(passing.any(axis=1) & unsafe[:, :3].all(axis=1))
     choice = np.argmin(unsafe, axis=1)
     safe = ~unsafe[np.arange(len(steps)), choice]
     if neighbours.ages is not None:

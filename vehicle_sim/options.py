@@ -294,8 +294,9 @@ def add_rule_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=rule.give_way,
         metavar="M",
-        help="within M metres of a higher id step at most a ring width, and pass a lower id that "
-        "near at safety plus a ring width rather than wait; 0: never (default %(default)g)",
+        help="within M metres of a higher id step at most a ring width; rather than wait, pass a "
+        "lower id that near at safety plus a ring width, or back off from it; 0: never "
+        "(default %(default)g)",
     )
 
 

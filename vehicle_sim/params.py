@@ -22,7 +22,10 @@ class RuleParams:
     (eq 12 taken literally, the paper's model of the bias); without it, it keeps sensing and
     steps back in if a later estimate puts it outside (lower bias); stale_slots: a neighbour's or
     reference's state older than this many slots is too stale to steer by, and the vehicle waits
-    while it could be within reach (docs/follower-rule.md#stale-states).
+    while it could be within reach (docs/follower-rule.md#stale-states); give_way: within this
+    distance of a higher id a vehicle steps at most a ring width, and a vehicle that would wait
+    keeps only safety plus a ring width from a lower id this near that has not arrived, or else
+    backs off a ring width from it; 0: never (docs/follower-rule.md#giving-way).
     """
 
     radius: float = 300.0
@@ -36,6 +39,7 @@ class RuleParams:
     l0: float = 120.0
     latch: bool = False
     stale_slots: int = 3
+    give_way: float = 10.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -49,6 +53,7 @@ class RuleParams:
             (self.bearing_sigma >= 0, f"bearing sigma must be >= 0, got {self.bearing_sigma}"),
             (0 < self.l0 < self.radius, f"l0 must be in (0, R={self.radius}), got {self.l0}"),
             (self.stale_slots >= 0, f"stale slots must be >= 0, got {self.stale_slots}"),
+            (self.give_way >= 0, f"give way must be >= 0, got {self.give_way}"),
         ]
         for value in (getattr(self, f.name) for f in fields(self)):
             if not math.isfinite(value):
