@@ -2,20 +2,30 @@
 
 Coordinates are a local plane (x forward/north, y right/east, metres). Every shape's "front" is
 +x; its leading slot is the slot furthest forward (the apex of the triangle, a corner of the
-square).
+square). A circle, square or triangle whose slots would come closer than `MIN_SPACING` has them
+on concentric outlines instead, the outer one the shape of the given area
+(docs/follower-rule.md#dense-formations).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from gcs.pointfile import read_points
 from protocol.errors import FormationError
+from vehicle_sim.params import RuleParams
+
+MIN_SPACING = RuleParams().safety + 2 * RuleParams().ring_width
+"""The closest two slots may be (9.69 m): two vehicles anywhere in their innermost rings, a ring
+width from their slots, are then still the safety distance apart, so each can settle beside the
+other (docs/follower-rule.md#dense-formations)."""
 
 
 @dataclass(frozen=True)
@@ -58,20 +68,78 @@ def _along(vertices: np.ndarray, n: int) -> np.ndarray:
     return closed[edge] + t[:, None] * edges[edge]
 
 
+def closest(points: np.ndarray) -> float:
+    """The smallest distance between two of the points (inf for fewer than two)."""
+    if len(points) < 2:
+        return math.inf
+    distance, _ = cKDTree(points).query(points, k=2)
+    return float(distance[:, 1].min())
+
+
+def _allot(total: int, capacity: np.ndarray, least: int) -> np.ndarray:
+    """total split into counts from `least` to `capacity` each (capacity sums to total at least),
+    in proportion to what each can take beyond `least`."""
+    room = capacity - least
+    extra = total - least * len(capacity)
+    ideal = extra * room / room.sum()
+    counts = np.minimum(np.floor(ideal).astype(int), room)
+    spare = np.where(counts < room, ideal - counts, -np.inf)
+    counts[np.argsort(-spare, kind="stable")[: extra - counts.sum()]] += 1
+    return least + counts
+
+
+def _edge_capacity(vertices: np.ndarray) -> np.ndarray:
+    """How many gaps of MIN_SPACING each edge of the closed polygon holds."""
+    edges = np.roll(vertices, -1, axis=0) - vertices
+    return np.floor(np.hypot(edges[:, 0], edges[:, 1]) / MIN_SPACING).astype(int)
+
+
+def _on_edges(vertices: np.ndarray, n: int) -> np.ndarray:
+    """n points MIN_SPACING apart at least on the closed polygon, enlarged about the origin if it
+    is too short for them: its vertices, from vertex 0, and the rest evenly along each edge, in
+    proportion to what it holds."""
+    if _edge_capacity(vertices).sum() < n:
+        perimeter = np.hypot(*(np.roll(vertices, -1, axis=0) - vertices).T).sum()
+        vertices = vertices * (n + len(vertices)) * MIN_SPACING / perimeter
+    gaps = _allot(n, _edge_capacity(vertices), 1)
+    ends = np.roll(vertices, -1, axis=0)
+    return np.vstack(
+        [
+            a + (b - a) * np.arange(g)[:, None] / g
+            for a, b, g in zip(vertices, ends, gaps, strict=True)
+        ]
+    )
+
+
+def _on_circle(radius: float, n: int) -> np.ndarray:
+    angle = 2 * math.pi * np.arange(n) / n
+    return radius * np.column_stack([np.cos(angle), np.sin(angle)])
+
+
+def _flyable(own: np.ndarray, spread: Callable[[], np.ndarray]) -> np.ndarray:
+    """The shape's own slots if they are MIN_SPACING apart, else spread ones."""
+    return own if closest(own) >= MIN_SPACING else spread()
+
+
 def square(n: int, area: float) -> Formation:
-    """n slots evenly along the perimeter of a square of side sqrt(area), from the front corner."""
+    """n slots evenly along the perimeter of a square of side sqrt(area), from the front corner
+    (closer than MIN_SPACING: on concentric squares)."""
     _check(n, area, 4, "square")
     h = math.sqrt(area) / 2
     corners = np.array([[h, h], [h, -h], [-h, -h], [-h, h]])
-    return _centred("square", _along(corners, n), 0)
+    points = _flyable(_along(corners, n), lambda: _on_edges(corners, n))
+    return _centred("square", points, 0)
 
 
 def circle(n: int, area: float) -> Formation:
-    """n slots evenly on a circle of radius sqrt(area/pi) (paper section VII.B)."""
+    """n slots evenly on a circle of radius sqrt(area/pi) (paper section VII.B); closer than
+    MIN_SPACING, on concentric circles."""
     _check(n, area, 2, "circle")
     radius = math.sqrt(area / math.pi)
-    angle = 2 * math.pi * np.arange(n) / n
-    return _centred("circle", radius * np.column_stack([np.cos(angle), np.sin(angle)]), 0)
+
+    wider = MIN_SPACING / (2 * math.sin(math.pi / n))  # chords of MIN_SPACING
+    own = _on_circle(radius, n)
+    return _centred("circle", _flyable(own, lambda: _on_circle(max(radius, wider), n)), 0)
 
 
 def triangle_split(n: int, side: float, base: float) -> tuple[int, int]:
@@ -81,7 +149,8 @@ def triangle_split(n: int, side: float, base: float) -> tuple[int, int]:
 
 
 def triangle(n: int, area: float, aspect: float = math.sqrt(3)) -> Formation:
-    """The paper's isosceles triangle (section VII.A): apex A forward, AD = a, BC = 2b, a*b = area.
+    """The paper's isosceles triangle (section VII.A): apex A forward, AD = a, BC = 2b, a*b = area
+    (closer than MIN_SPACING: on concentric triangles).
 
     `aspect` is a/b; the default sqrt(3) makes it equilateral. The vertices sit so that the
     triangle's centroid is the origin (AO = 2 OD) before the slots are re-centred.
@@ -96,7 +165,9 @@ def triangle(n: int, area: float, aspect: float = math.sqrt(3)) -> Formation:
     side_a = np.linspace(apex, left, x + 2)[:-1]
     base = np.linspace(left, right, y + 2)[:-1]
     side_b = np.linspace(right, apex, x + 2)[:-1]
-    return _centred("triangle", np.vstack([side_a, base, side_b]), 0)
+    vertices = np.array([apex, left, right])
+    points = _flyable(np.vstack([side_a, base, side_b]), lambda: _on_edges(vertices, n))
+    return _centred("triangle", points, 0)
 
 
 def line(n: int, area: float) -> Formation:

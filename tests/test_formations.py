@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
 
 from gcs import formations
 from protocol.errors import FormationError
@@ -88,6 +89,50 @@ def test_reference_is_the_nearest_closer_slot():
     for slot in range(1, 16):
         gap = np.linalg.norm(formation.slots[slot] - formation.slots[parent[slot]])
         assert gap == pytest.approx(spacing)
+
+
+DENSE = [*range(2, 40), 100, 200, 250, 257, 258, 300, 327, 500, 750, 999, 1000]
+
+
+@pytest.mark.parametrize("shape", list(formations.SHAPES))
+def test_at_the_papers_density_slots_are_the_minimum_spacing_apart_up_to_1000(shape):
+    for n in [n for n in DENSE if n >= MINIMUM[shape]]:
+        formation = formations.SHAPES[shape](n, paper.area_for(n))
+        assert formation.slots.shape == (n, 2)
+        assert formations.closest(formation.slots) >= formations.MIN_SPACING * (1 - 1e-12)
+        assert np.abs(formation.slots.sum(axis=0)).max() < 1e-6
+        front = formation.slots[formation.leading_slot, 0]
+        assert front == pytest.approx(formation.slots[:, 0].max())
+
+
+def test_a_shape_whose_slots_are_far_enough_apart_keeps_its_own_layout():
+    n = 250  # 9.82 m apart on the circle of the paper's density
+    radii = np.linalg.norm(formations.circle(n, paper.area_for(n)).slots, axis=1)
+    assert radii == pytest.approx(np.full(n, math.sqrt(paper.area_for(n) / math.pi)))
+    square = formations.square(16, AREA)
+    assert formations.closest(square.slots) == pytest.approx(math.sqrt(AREA) / 4)
+
+
+def test_the_circle_of_1000_is_widened_until_its_slots_are_the_minimum_apart():
+    """At the paper's density its slots would be 4.91 m apart, under the safety distance."""
+    n = 1000
+    slots = formations.circle(n, paper.area_for(n)).slots
+    radius = formations.MIN_SPACING / (2 * math.sin(math.pi / n))
+    assert np.linalg.norm(slots, axis=1) == pytest.approx(np.full(n, radius))
+    assert formations.closest(slots) == pytest.approx(formations.MIN_SPACING)
+    assert radius > math.sqrt(paper.area_for(n) / math.pi)
+
+
+@pytest.mark.parametrize(("shape", "corners"), [("square", 4), ("triangle", 3)])
+def test_a_polygon_too_short_for_its_slots_is_enlarged_with_a_slot_at_every_corner(shape, corners):
+    n = 1000
+    formation = formations.SHAPES[shape](n, paper.area_for(n))
+    own = formations.SHAPES[shape](15, paper.AREA).slots
+    hull = ConvexHull(formation.slots)
+    assert len(hull.vertices) == corners
+    assert hull.volume > paper.area_for(n)  # the area of a 2-d hull
+    widest = np.ptp(formation.slots, axis=0)
+    assert widest / widest[0] == pytest.approx(np.ptp(own, axis=0) / np.ptp(own, axis=0)[0])
 
 
 def test_circle_radius_and_spacing():
