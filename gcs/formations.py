@@ -3,7 +3,7 @@
 Coordinates are a local plane (x forward/north, y right/east, metres). Every shape's "front" is
 +x; its leading slot is the slot furthest forward (the apex of the triangle, a corner of the
 square). A circle, square or triangle whose slots would come closer than `MIN_SPACING` has them
-on concentric outlines instead, the outer one the shape of the given area
+that far apart along its outline instead, the outline enlarged if it is too short for them
 (docs/follower-rule.md#dense-formations).
 """
 
@@ -88,20 +88,24 @@ def _allot(total: int, capacity: np.ndarray, least: int) -> np.ndarray:
     return least + counts
 
 
-def _edge_capacity(vertices: np.ndarray) -> np.ndarray:
-    """How many gaps of MIN_SPACING each edge of the closed polygon holds."""
+def _edge_lengths(vertices: np.ndarray) -> np.ndarray:
     edges = np.roll(vertices, -1, axis=0) - vertices
-    return np.floor(np.hypot(edges[:, 0], edges[:, 1]) / MIN_SPACING).astype(int)
+    return np.hypot(edges[:, 0], edges[:, 1])
 
 
 def _on_edges(vertices: np.ndarray, n: int) -> np.ndarray:
-    """n points MIN_SPACING apart at least on the closed polygon, enlarged about the origin if it
-    is too short for them: its vertices, from vertex 0, and the rest evenly along each edge, in
-    proportion to what it holds."""
-    if _edge_capacity(vertices).sum() < n:
-        perimeter = np.hypot(*(np.roll(vertices, -1, axis=0) - vertices).T).sum()
-        vertices = vertices * (n + len(vertices)) * MIN_SPACING / perimeter
-    gaps = _allot(n, _edge_capacity(vertices), 1)
+    """n points on the closed polygon, enlarged about the origin if it is too short for them: its
+    vertices, from vertex 0, and the rest evenly along each edge, in proportion to how many gaps
+    of MIN_SPACING it holds. They are MIN_SPACING apart at least if no angle is under 60 degrees
+    (the square, the equilateral triangle)."""
+    lengths = _edge_lengths(vertices)
+    gaps = np.floor(lengths / MIN_SPACING).astype(int)
+    if gaps.sum() < n or gaps.min() < 1:
+        # Each edge then loses less than a gap to the floor: n gaps in all, one on each at least.
+        scale = (n + len(vertices)) * MIN_SPACING / lengths.sum()
+        vertices = vertices * max(scale, MIN_SPACING / lengths.min())
+        gaps = np.floor(_edge_lengths(vertices) / MIN_SPACING).astype(int)
+    gaps = _allot(n, gaps, 1)
     ends = np.roll(vertices, -1, axis=0)
     return np.vstack(
         [
@@ -123,7 +127,7 @@ def _flyable(own: np.ndarray, spread: Callable[[], np.ndarray]) -> np.ndarray:
 
 def square(n: int, area: float) -> Formation:
     """n slots evenly along the perimeter of a square of side sqrt(area), from the front corner
-    (closer than MIN_SPACING: on concentric squares)."""
+    (closer than MIN_SPACING: spread, `_on_edges`)."""
     _check(n, area, 4, "square")
     h = math.sqrt(area) / 2
     corners = np.array([[h, h], [h, -h], [-h, -h], [-h, h]])
@@ -133,10 +137,9 @@ def square(n: int, area: float) -> Formation:
 
 def circle(n: int, area: float) -> Formation:
     """n slots evenly on a circle of radius sqrt(area/pi) (paper section VII.B); closer than
-    MIN_SPACING, on concentric circles."""
+    MIN_SPACING, on a circle wide enough for them."""
     _check(n, area, 2, "circle")
     radius = math.sqrt(area / math.pi)
-
     wider = MIN_SPACING / (2 * math.sin(math.pi / n))  # chords of MIN_SPACING
     own = _on_circle(radius, n)
     return _centred("circle", _flyable(own, lambda: _on_circle(max(radius, wider), n)), 0)
@@ -150,7 +153,7 @@ def triangle_split(n: int, side: float, base: float) -> tuple[int, int]:
 
 def triangle(n: int, area: float, aspect: float = math.sqrt(3)) -> Formation:
     """The paper's isosceles triangle (section VII.A): apex A forward, AD = a, BC = 2b, a*b = area
-    (closer than MIN_SPACING: on concentric triangles).
+    (closer than MIN_SPACING: spread, `_on_edges`).
 
     `aspect` is a/b; the default sqrt(3) makes it equilateral. The vertices sit so that the
     triangle's centroid is the origin (AO = 2 OD) before the slots are re-centred.
