@@ -16,6 +16,7 @@ TIMEOUT_S = 120.0
 
 COLUMNS = {
     "assignment": ["n", "leader ours (s)", "leader paper (s)", "center (s)"],
+    "density": ["n", "case", "phase", "reached", "slots by seed", "collisions"],
     "faults": ["fault", "n", "reached", "collisions", "min sep (m)", "detect (s)", "re-plan (s)"],
     "leader_tree": ["n", "case", "tree depth", "reached", "slots by seed", "collisions"],
     "link": ["vehicles", "rx frames/s", "lost (seq gaps)", "reached", "RSS max MB"],
@@ -41,6 +42,7 @@ def table(output: str) -> tuple[list[str], list[str]]:
     "name",
     [
         "assignment",
+        "density",
         pytest.param("faults", marks=pytest.mark.process),
         "leader_tree",
         pytest.param("link", marks=pytest.mark.process),

@@ -6,16 +6,19 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from harness import receive
 
+from gcs.batch_simulator import simulate_scenario
 from gcs.cli import build_parser, main
 from gcs.commands.gcs import named_scenario, scenario_of
 from gcs.launcher import LaunchConfig, vehicles_command
-from gcs.scenario import PAPER
+from gcs.report import SimParams
+from gcs.scenario import PAPER, paper_scenario
 from gcs.station import StationConfig
 from protocol.errors import FormationError
 from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_buffer_for
@@ -23,6 +26,7 @@ from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from vehicle_sim import paper
 from vehicle_sim.command import vehicle_config
 from vehicle_sim.options import arena, default_starts, swarm_frame_rate, telemetry_rate_for
+from vehicle_sim.params import RuleParams
 
 
 def formation(*args: str) -> subprocess.CompletedProcess:
@@ -156,3 +160,15 @@ def test_the_stations_receive_buffer_holds_two_seconds_of_a_250_vehicle_swarm():
                 v.send(state)
         received = receive(station, lambda got: len(got) >= queued)
     assert len(received) == queued and station.stats.rx_dropped == 0
+
+
+def test_the_square_to_circle_of_250_that_waited_for_good_now_reaches():
+    """Seed 0 at the paper's density: two vehicles waited for good on lower ids' goals without
+    giving way (docs/follower-rule.md#giving-way)."""
+    n, seed = 250, 0
+    start = paper.random_start(n, seed, side=paper.start_side_for(n))
+    scenario = replace(paper_scenario(n), steps=paper_scenario(n).steps[:2])
+    for rule, reached in ((RuleParams(give_way=0.0), False), (RuleParams(), True)):
+        runs = simulate_scenario(start, scenario, SimParams(rule, max_slots=600), seed)
+        assert [run.report.reached for run in runs] == [True, reached]
+        assert sum(run.report.collisions for run in runs) == 0
