@@ -19,13 +19,12 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
+from leader_tree import add_swarm_options, fly_all, log_axes, plot_if_asked
 from quick import parse_args
 
 from gcs.batch_simulator import simulate_scenario
-from gcs.experiments.running import TrialRunner
 from gcs.plots import plt, save
 from gcs.report import PhaseReport, SimParams
 from gcs.scenario import paper_scenario
@@ -117,10 +116,7 @@ def plot(flights: list[Flight], max_slots: int, path: str) -> None:
     left.axhline(max_slots, color="black", ls=":", label="slot limit (x: not reached)")
     left.set_ylabel("slots of a phase")
     right.set_ylabel("practical / estimated cost of a phase")
-    for axes in (left, right):
-        axes.set_xscale("log")
-        axes.set_yscale("log")
-        axes.set_xlabel("vehicles (paper's density)")
+    log_axes(left, right)
     left.legend()
     figure.tight_layout()
     save(figure, path)
@@ -128,29 +124,14 @@ def plot(flights: list[Flight], max_slots: int, path: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sizes", type=int, nargs="+")
-    parser.add_argument("--seeds", type=int, help="seeds 0 .. SEEDS-1")
-    parser.add_argument("--max-slots", type=int)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--plot", metavar="PNG")
+    add_swarm_options(parser)
     args = parse_args(parser, FULL, QUICK)
-    # The largest swarms first, so the slowest runs do not come last on an otherwise idle pool.
-    tasks = [
-        (n, case, seed, args.max_slots)
-        for n in sorted(args.sizes, reverse=True)
-        for case, _ in CASES
-        for seed in range(args.seeds)
-    ]
-    with TrialRunner(args.workers) as runner:
-        flights = runner.map(fly, tasks, f"paper scenario by density, {len(tasks)} runs")
+    flights = fly_all(args, CASES, fly, "paper scenario by density")
     rows, summary = rows_of(flights, args.sizes)
     print(format_table(HEADERS, rows))
     print()
     print(format_table(SUMMARY, summary))
-    if args.plot:
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        plot(flights, args.max_slots, args.plot)
-        print(f"wrote {args.plot}")
+    plot_if_asked(args, plot, flights)
 
 
 if __name__ == "__main__":

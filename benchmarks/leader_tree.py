@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -129,37 +130,59 @@ def plot(flights: list[Flight], max_slots: int, path: str) -> None:
     left.axhline(max_slots, color="black", ls=":", label="slot limit (x: not reached)")
     left.set_ylabel("slots to reach the square")
     right.set_ylabel("practical / estimated cost")
-    for axes in (left, right):
-        axes.set_xscale("log")
-        axes.set_yscale("log")
-        axes.set_xlabel("vehicles (paper's density)")
-        axes.legend()
+    log_axes(left, right)
+    left.legend()
+    right.legend()
     figure.tight_layout()
     save(figure, path)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def log_axes(*axes) -> None:
+    """Both scales logarithmic, the swarm's size along x."""
+    for one in axes:
+        one.set_xscale("log")
+        one.set_yscale("log")
+        one.set_xlabel("vehicles (paper's density)")
+
+
+def add_swarm_options(parser: argparse.ArgumentParser) -> None:
+    """--sizes, --seeds, --max-slots, --workers and --plot: swarms of several sizes, each flown
+    from several seeds' starts."""
     parser.add_argument("--sizes", type=int, nargs="+")
     parser.add_argument("--seeds", type=int, help="seeds 0 .. SEEDS-1")
     parser.add_argument("--max-slots", type=int)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--plot", metavar="PNG")
-    args = parse_args(parser, FULL, QUICK)
-    # The largest swarms first, so the slowest runs do not come last on an otherwise idle pool.
+
+
+def fly_all(args: argparse.Namespace, cases: tuple, fly: Callable, label: str) -> list:
+    """fly((n, case, seed, max_slots)) for every size, case and seed on --workers processes, the
+    largest swarms first, so the slowest runs do not come last on an otherwise idle pool."""
     tasks = [
         (n, case, seed, args.max_slots)
         for n in sorted(args.sizes, reverse=True)
-        for case, _ in CASES
+        for case, _ in cases
         for seed in range(args.seeds)
     ]
     with TrialRunner(args.workers) as runner:
-        flights = runner.map(fly, tasks, f"leader trees, {len(tasks)} runs")
-    print(format_table(HEADERS, rows_of(flights, args.sizes)))
+        return runner.map(fly, tasks, f"{label}, {len(tasks)} runs")
+
+
+def plot_if_asked(args: argparse.Namespace, plot: Callable, flights: list) -> None:
+    """plot(flights, max_slots, path) into the --plot PNG, if one is asked for."""
     if args.plot:
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot(flights, args.max_slots, args.plot)
         print(f"wrote {args.plot}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_swarm_options(parser)
+    args = parse_args(parser, FULL, QUICK)
+    flights = fly_all(args, CASES, fly, "leader trees")
+    print(format_table(HEADERS, rows_of(flights, args.sizes)))
+    plot_if_asked(args, plot, flights)
 
 
 if __name__ == "__main__":
