@@ -214,11 +214,17 @@ class Children:
         """KeyboardInterrupt after Ctrl-C; tells on_exit of children that ended."""
         if self.interrupted:
             raise KeyboardInterrupt
-        for sysid, process in self.processes.items():
+        for process in self._running():
             status = process.poll()
-            if status is not None and sysid not in self.exited:
-                self.exited[sysid] = status
-                self._on_exit(sysid, status)
+            if status is None:
+                continue
+            for key in [k for k, p in self.processes.items() if p is process]:
+                self.exited[key] = status
+                self._on_exit(key, status)
+
+    def _running(self) -> list[subprocess.Popen]:
+        """Each child not known to have exited, once."""
+        return list(dict.fromkeys(p for k, p in self.processes.items() if k not in self.exited))
 
     def stop(self) -> None:
         processes = list(dict.fromkeys(self.processes.values()))

@@ -15,7 +15,7 @@ import select
 import socket
 import time
 from collections import Counter
-from collections.abc import Callable, Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Literal
@@ -41,6 +41,9 @@ net.core.rmem_max, and keeps what it grants whatever is asked later."""
 DATAGRAM_COST_BYTES = 832
 """What one datagram of a MAVLink frame takes of a Linux socket's receive buffer (its truesize on
 loopback, measured: a 2 MiB buffer holds 2520 of them)."""
+BATCH_BYTES = 1400
+"""Relays held back (`Link.forward(hold=True)`) leave in datagrams of at most this many bytes,
+under an Ethernet MTU."""
 RECEIVE_HOLD_S = 2.0
 """A hub's buffer is sized to hold this long of its peers' frames while it is busy elsewhere."""
 
@@ -60,8 +63,10 @@ class LinkStats:
     rx: Counter[str] = field(default_factory=Counter)
     """Accepted frames by message type."""
     tx: Counter[str] = field(default_factory=Counter)
-    """Datagrams sent by message type (a broadcast counts once per destination)."""
+    """Frames sent by message type (a broadcast counts once per destination; relays held back
+    share datagrams)."""
     rx_datagrams: int = 0
+    tx_datagrams: int = 0
     rx_bytes: int = 0
     tx_bytes: int = 0
     malformed: Counter[str] = field(default_factory=Counter)
@@ -114,6 +119,7 @@ class LinkStats:
         return {
             "rx_frames": self.rx.total(),
             "tx_frames": self.tx.total(),
+            "tx_datagrams": self.tx_datagrams,
             "rx_by_type": dict(self.rx),
             "rx_dropped": self.rx_dropped,
             "dropped": {k: v for k, v in dropped.items() if v},
@@ -184,6 +190,8 @@ class Link:
             self._in = Channel(impairment, source_system, "in")
         self._allowed = None if allowed_systems is None else frozenset(allowed_systems)
         self._peers: dict[int, Peer] = {}
+        self._relays: dict[SockAddr, list[tuple[bytes, MAVLinkMessage]]] = {}
+        """Relays held back for `flush`, by address."""
         self._parsers: dict[SockAddr, Parser] = {}
         self._mav = dialect.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._signing = self._mav.signing
@@ -406,17 +414,62 @@ class Link:
         sysids: Iterable[int] | None = None,
         exclude: Collection[int] = (),
         foreign: bool = False,
+        hold: bool = False,
     ) -> int:
         """Relay a received frame's exact bytes (its source system id and signature kept) to
         sysids (default: every known system), never to its source system (unless the frame is
         foreign: it came in on another link, from another network) or to exclude; returns the
-        number of datagrams sent. Systems behind one router share an address: the router gets
-        one copy, even if the source is behind it too (a vehicle ignores its own frames)."""
+        number of copies. Systems behind one router share an address: the router gets one copy,
+        even if the source is behind it too (a vehicle ignores its own frames). With hold (on an
+        unimpaired link) the copies wait for `flush`, which packs each address's into as few
+        datagrams as they fit: a loaded station then makes one system call per receiver, not
+        per frame and receiver."""
         origin = None if foreign else msg.get_srcSystem()
         targets = self._peers if sysids is None else sysids
         addresses = self._addresses(s for s in targets if s != origin and s not in exclude)
-        self._transmit(bytes(msg.get_msgbuf()), msg, addresses)
+        raw = bytes(msg.get_msgbuf())
+        if hold and self._out is None:
+            for addr in addresses:
+                self._relays.setdefault(addr, []).append((raw, msg))
+        else:
+            self._transmit(raw, msg, addresses)
         return len(addresses)
+
+    def flush(self) -> None:
+        """Send the relays held back, each address's frames in order."""
+        relays, self._relays = self._relays, {}
+        now = self._clock()
+        for addr, frames in relays.items():
+            self._send_packed(frames, addr, now)
+
+    def broadcast_together(self, messages: Sequence[MAVLinkMessage]) -> None:
+        """As `broadcast` for each message, but packed into as few datagrams as they fit, as
+        PX4 sends what one turn of its loop has to send (on an impaired link: one by one)."""
+        if self._out is not None or not messages:
+            for msg in messages:
+                self.broadcast(msg)
+            return
+        if self._relays:
+            self.flush()
+        frames = [(self._pack(msg), msg) for msg in messages]
+        addresses = [self._remote] if self._remote is not None else self._addresses(self._peers)
+        now = self._clock()
+        for addr in addresses:
+            self._send_packed(frames, addr, now)
+
+    def _send_packed(
+        self, frames: list[tuple[bytes, MAVLinkMessage]], addr: SockAddr, now: float
+    ) -> None:
+        """Frames in order to one address, BATCH_BYTES at most a datagram."""
+        batch: list[tuple[bytes, MAVLinkMessage]] = []
+        size = 0
+        for raw, msg in frames:
+            if batch and size + len(raw) > BATCH_BYTES:
+                self._sendto_batch(batch, addr, now)
+                batch, size = [], 0
+            batch.append((raw, msg))
+            size += len(raw)
+        self._sendto_batch(batch, addr, now)
 
     def _addresses(self, sysids: Iterable[int]) -> list[SockAddr]:
         """Distinct addresses of sysids, in first-seen order."""
@@ -429,6 +482,8 @@ class Link:
         return raw
 
     def _transmit(self, raw: bytes, msg: MAVLinkMessage, addresses: Iterable[SockAddr]) -> None:
+        if self._relays:  # relays held back go first: a tick must not overtake them
+            self.flush()
         now = self._clock()
         if self._out is not None:
             self._send_due()
@@ -437,15 +492,23 @@ class Link:
                 self._sendto(raw, msg, addr, now)
 
     def _sendto(self, raw: bytes, msg: MAVLinkMessage, addr: SockAddr, now: float) -> None:
+        self._sendto_batch([(raw, msg)], addr, now)
+
+    def _sendto_batch(
+        self, frames: list[tuple[bytes, MAVLinkMessage]], addr: SockAddr, now: float
+    ) -> None:
+        """Send frames in one datagram; each is counted and seen by on_frame."""
         try:
-            self._sock.sendto(raw, addr)
+            self._sock.sendto(b"".join(raw for raw, _ in frames), addr)
         except OSError as exc:
             self.stats.send_errors += 1
-            logger.debug("send of %s to %s failed: %s", msg.get_type(), addr, exc)
+            logger.debug("send of %d frame(s) to %s failed: %s", len(frames), addr, exc)
             return
-        self.stats.tx[msg.get_type()] += 1
-        self.stats.tx_bytes += len(raw)
-        self._notify("tx", now, addr, raw, msg)
+        self.stats.tx_datagrams += 1
+        for raw, msg in frames:
+            self.stats.tx[msg.get_type()] += 1
+            self.stats.tx_bytes += len(raw)
+            self._notify("tx", now, addr, raw, msg)
 
     # -- impairment -------------------------------------------------------------------------
 

@@ -110,14 +110,22 @@ class Networks:
         for link in self.links:
             link.broadcast(msg, exclude=left_out.get(link.network, ()))
 
-    def forward(self, msg: MAVLinkMessage, *, network: int, vehicles: Iterable[int]) -> int:
+    def forward(
+        self, msg: MAVLinkMessage, *, network: int, vehicles: Iterable[int], hold: bool = False
+    ) -> int:
         """Relay the exact bytes of a frame that came in on `network` to these vehicles (ids)
-        on whichever networks they are; returns the number of datagrams sent."""
+        on whichever networks they are (with hold: at the next `flush`, `Link.forward`);
+        returns the number of copies."""
         sent = 0
         for target, sysids in _by_network(vehicles).items():
             link = self.links[target]
-            sent += link.forward(msg, sysids=sysids, foreign=target != network)
+            sent += link.forward(msg, sysids=sysids, foreign=target != network, hold=hold)
         return sent
+
+    def flush(self) -> None:
+        """Send every link's relays held back."""
+        for link in self.links:
+            link.flush()
 
     @property
     def peers(self) -> set[int]:

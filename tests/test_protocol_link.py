@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from protocol.errors import LinkError, UnknownSystemError
-from protocol.link import Link, Received
+from protocol.link import BATCH_BYTES, Link, Received
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
 
@@ -263,3 +263,53 @@ def test_sequence_numbers_advance(hub: Link) -> None:
         seqs = [v.send(tick(i))[4] for i in range(300)]
     assert seqs[:3] == [0, 1, 2]
     assert seqs[256] == 0
+
+
+@pytest.fixture(name="raw_peer")
+def raw_peer_fixture(hub: Link) -> Iterator[socket.socket]:
+    """A plain UDP socket the hub knows as system 4: it sees the hub's datagrams as they are."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(2.0)
+        sock.sendto(pack(heartbeat(dialect.MAV_TYPE_QUADROTOR), 4), ("127.0.0.1", hub.port))
+        settle(hub, lambda: 4 in hub.peers)
+        yield sock
+
+
+def frames_of(datagram: bytes) -> list:
+    return dialect.MAVLink(None).parse_buffer(datagram) or []
+
+
+def test_relays_held_back_leave_in_one_datagram_per_receiver_before_anything_else(hub, raw_peer):
+    relayed = [dialect.MAVLink(None).decode(bytearray(pack(state(k), 7))) for k in (1, 2, 3)]
+    for msg in relayed:
+        assert hub.forward(msg, sysids=[4], hold=True) == 1
+    hub.send(tick(9), sysid=4)  # held relays go first
+    first, second = raw_peer.recv(65535), raw_peer.recv(65535)
+    assert [m.slot for m in frames_of(first)] == [1, 2, 3]
+    assert [m.get_type() for m in frames_of(second)] == ["FORMATION_TICK"]
+    assert hub.stats.tx["FORMATION_STATE"] == 3 and hub.stats.tx_datagrams == 2
+
+
+def test_many_held_relays_are_cut_into_datagrams_under_an_ethernet_mtu(hub, raw_peer):
+    msg = dialect.MAVLink(None).decode(bytearray(pack(state(), 7)))
+    for _ in range(100):
+        hub.forward(msg, sysids=[4], hold=True)
+    hub.flush()
+    sizes, count = [], 0
+    while count < 100:
+        datagram = raw_peer.recv(65535)
+        sizes.append(len(datagram))
+        count += len(frames_of(datagram))
+    assert count == 100 and len(sizes) > 1 and max(sizes) <= BATCH_BYTES
+
+
+def test_messages_sent_together_share_a_datagram_and_are_each_counted(hub, raw_peer):
+    hub.broadcast_together([tick(1), tick(2), heartbeat(dialect.MAV_TYPE_GCS)])
+    datagram = raw_peer.recv(65535)
+    assert [m.get_type() for m in frames_of(datagram)] == [
+        "FORMATION_TICK",
+        "FORMATION_TICK",
+        "HEARTBEAT",
+    ]
+    assert hub.stats.tx_datagrams == 1 and hub.stats.tx.total() == 3

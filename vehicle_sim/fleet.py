@@ -48,8 +48,7 @@ class Member:
     """Where the tick whose decision is owed came from: the answer goes back there."""
 
     def broadcast(self, messages: list[MAVLinkMessage]) -> None:
-        for msg in messages:
-            self.link.broadcast(msg)
+        self.link.broadcast_together(messages)
 
     def handle_until_ticked(self, clock: Callable[[], float]) -> None:
         """Hand the waiting frames to the vehicle in order, up to a tick that owes a decision."""

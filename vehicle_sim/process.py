@@ -95,8 +95,7 @@ def serve(
             due += vehicle.telemetry_messages(now)
         if step.due(now, vehicle.step_period):
             due += vehicle.step(now)
-        for msg in due:
-            link.broadcast(msg)
+        link.broadcast_together(due)
         deadlines = [beat.next]
         for timer, period in ((telemetry, vehicle.telemetry_period), (step, vehicle.step_period)):
             if period is not None:

@@ -63,6 +63,9 @@ acknowledged."""
 REQUEST_PERIOD_S = 1.0
 """Arming and state requests to a vehicle that has not answered are repeated this often."""
 POLL_S = 0.05
+ROUNDS_S = 0.05
+"""The rounds over every vehicle (orders to re-send, requests to repeat) are made at most this
+often: at 1000 vehicles, on every turn of a busy loop they took a tenth of its time."""
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,7 @@ class Station:
         self._clock = time.monotonic
         self._radius = sensing_radius(config.sim.rule)
         self._heartbeat = Timer(self._clock())
+        self._rounds = Timer(self._clock())
         self._asked: dict[int, float] = {}
         self._flight: _Flight | None = None
         self._phase_number = 0
@@ -394,9 +398,13 @@ class Station:
             self._service(POLL_S)
 
     def _service(self, timeout: float) -> None:
-        """One turn: receive what is there (waiting up to timeout), then the periodic work."""
+        """One turn: receive what is there (waiting up to timeout), then the periodic work.
+        Relays are held back while a batch of frames is handled and leave together (one
+        datagram per receiver, `Link.flush`), before and after the turn."""
+        self.networks.flush()
         for received in self.networks.poll(max(timeout, 0.0)):
             self._on_frame(received)
+        self.networks.flush()
         now = self._clock()
         if self._heartbeat.due(now, HEARTBEAT_PERIOD_S):
             self.networks.broadcast(heartbeat(dialect.MAV_TYPE_GCS))
@@ -405,8 +413,9 @@ class Station:
         self._take_hosted(self.host.service(now, self.swarm.vehicles))
         self.roster.leave_out_refused(now)
         self.roster.admit(now)
-        self._ask_vehicles(now)
-        self._stream_orders()
+        if self._rounds.due(now, ROUNDS_S):
+            self._ask_vehicles(now)
+            self._stream_orders()
         self._repeat_tick(now)
         self._check()
 
@@ -471,7 +480,8 @@ class Station:
                 self.host.deliver(key, state, now)
         others = [k for k in receivers if k not in self.host]
         if others:
-            self.networks.forward(state, network=network_of(sender)[0], vehicles=others)
+            network = network_of(sender)[0]
+            self.networks.forward(state, network=network, vehicles=others, hold=True)
 
     def _count_move(self, vehicle: Tracked, msg: MAVLinkMessage) -> None:
         flight = self._flight
