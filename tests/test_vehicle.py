@@ -985,6 +985,10 @@ class FakeLink:
     def broadcast(self, msg) -> None:
         self.sent.append((self.now, msg, None))
 
+    def broadcast_together(self, messages) -> None:
+        for msg in messages:
+            self.broadcast(msg)
+
     def send(self, msg, *, addr) -> None:
         self.sent.append((self.now, msg, addr))
 
