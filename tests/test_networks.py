@@ -8,7 +8,9 @@ import json
 
 import pytest
 from harness import receive
+from mcap.reader import make_reader
 
+from gcs.cli import main
 from gcs.recording.reader import read_recording
 from gcs.recording.wire import network_of_flags
 from gcs.station.swarm import REFUSED_OTHER_NETWORK, Swarm
@@ -123,7 +125,7 @@ def test_a_follower_may_follow_system_1_of_another_network_but_not_itself():
 
 
 @pytest.mark.process
-def test_one_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path):
+def test_one_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path, monkeypatch):
     log = tmp_path / "two.mcap"
     gcs = spawn(
         "gcs",
@@ -156,6 +158,20 @@ def test_one_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path):
     assert all(p["reached"] and p["collisions"] == 0 and p["vehicles"] == 8 for p in phases)
     recording = read_recording(log)
     assert {network_of_flags(f.flags) for f in recording.frames} == {0, 1}
+    with open(log, "rb") as stream:
+        topics = {c.topic for c in make_reader(stream).get_summary().channels.values()}
+    assert {"/mavlink/1/HEARTBEAT", "/mavlink/257/HEARTBEAT"} <= topics
+    tlog = tmp_path / "one.tlog"
+    assert main(["replay", str(log), f"--tlog={tlog}"]) == 2  # which network's?
+    assert main(["replay", str(log), f"--tlog={tlog}", "--network=1"]) == 0
+    from pymavlink import mavutil  # after protocol.mavlink, which makes it MAVLink 2
+
+    monkeypatch.setattr(mavutil, "mavlink", dialect)  # what set_dialect does, for our dialect
+    heard = mavutil.mavlink_connection(str(tlog))
+    sources = set()
+    while (msg := heard.recv_match()) is not None:
+        sources.add(msg.get_srcSystem())
+    assert sources == {1, 2, 3, 4, 255}  # network 1's four vehicles, and the station
 
 
 def test_the_station_refuses_a_state_that_names_another_network():

@@ -68,6 +68,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="with --udp or --live: play X times as fast (default 1)",
     )
     parser.add_argument("--tlog", metavar="FILE", help="export the traffic as a telemetry log")
+    parser.add_argument(
+        "--network",
+        type=int,
+        metavar="K",
+        help="with --udp or --tlog: the traffic of the station's network K only (needed when "
+        "it served several: their system ids overlap)",
+    )
     return parser
 
 
@@ -88,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     live = start_live(args, shown) if args.live else None
     low, high = bounds(recording, args.start, args.end)
     traffic = [f for f in export.originals(recording.frames) if low <= f.time_ns <= high]
+    if args.udp or args.tlog:
+        traffic = export.of_network(traffic, args.network)
     spans = phases(recording.events)
     print(summary(shown, overlapping(spans, low, high), (args.start, args.end)))
     if args.plot:

@@ -43,11 +43,12 @@ from gcs.recording.wire import (
     RawFrame,
     encode_peer,
     frame_flags,
+    network_of_flags,
 )
 from protocol.address import SockAddr
 from protocol.errors import FormationError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
-from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.mavlink import MAVLinkMessage, dialect, vehicle_id
 
 Point = tuple[float, float]
 NAME = "formation-gcs"
@@ -93,7 +94,7 @@ class LiveView:
         """The same channels by the header bytes that name them (a faster key)."""
         for frame in frames:
             if not frame.dropped:
-                self._decoded_channel(frame.data)
+                self._decoded_channel(frame.data, network_of_flags(frame.flags))
         self._subscriptions = _Subscriptions({channel.id() for channel in self._json.values()})
         for vehicle in vehicles:
             self._location_channel(vehicle)
@@ -138,7 +139,7 @@ class LiveView:
             flags = frame_flags(direction, msg is None, network)
             self.frame_at(int(time_s * 1e9), flags, peer, raw)
         elif msg is not None and not self._closed:
-            self._decoded_channel(raw)  # advertised, in case a client wants it
+            self._decoded_channel(raw, network)  # advertised, in case a client wants it
 
     def event(self, time_s: float, kind: str, data: Mapping[str, object]) -> None:
         self.event_at(int(time_s * 1e9), kind, data)
@@ -173,7 +174,7 @@ class LiveView:
             self._add_raw(time_ns, flags, peer, data)
         if flags & DROPPED:
             return
-        channel = self._decoded_channel(data)
+        channel = self._decoded_channel(data, network_of_flags(flags))
         # Only a watched channel's frames go to Originals: a relay follows its original on the
         # same channel, and the copies of a broadcast follow one another.
         if channel is not None and channel.has_sinks() and self._originals(time_ns, flags, data):
@@ -219,15 +220,16 @@ class LiveView:
             context=self._context,
         )
 
-    def _decoded_channel(self, data: bytes) -> foxglove.Channel | None:
-        """The decoded channel of a frame's source system and message type (None: an unknown
-        type), made the first time."""
-        channel = self._by_header.get(data[5:10], _UNSEEN)  # system, component, message id
+    def _decoded_channel(self, data: bytes, network: int) -> foxglove.Channel | None:
+        """The decoded channel of a frame's source system (in its network) and message type
+        (None: an unknown type), made the first time."""
+        header = bytes((network,)) + data[5:10]  # network, system, component, message id
+        channel = self._by_header.get(header, _UNSEEN)
         if channel is _UNSEEN:
-            key = (data[5], int.from_bytes(data[7:10], "little"))
+            key = (vehicle_id(network, data[5]), int.from_bytes(data[7:10], "little"))
             if key not in self._decoded:
                 self._decoded[key] = self._new_decoded_channel(*key)
-            channel = self._by_header[data[5:10]] = self._decoded[key]
+            channel = self._by_header[header] = self._decoded[key]
         return channel
 
     def _new_decoded_channel(self, system_id: int, msgid: int) -> foxglove.Channel | None:

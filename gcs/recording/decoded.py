@@ -14,9 +14,10 @@ from protocol.mavlink import MAVLinkMessage, dialect
 _encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
 
-def topic(system_id: int, msgname: str) -> str:
-    """The decoded channel of a message type from one system (the frame's source system id)."""
-    return f"/mavlink/{system_id}/{msgname}"
+def topic(system: int, msgname: str) -> str:
+    """The decoded channel of a message type from one system: its swarm-wide id (the frame's
+    source system id, plus 256 × its network beyond the first, `protocol.mavlink.vehicle_id`)."""
+    return f"/mavlink/{system}/{msgname}"
 
 
 class Originals:

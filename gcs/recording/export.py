@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from gcs.recording.decoded import Originals
-from gcs.recording.wire import RawFrame
+from gcs.recording.wire import RawFrame, network_of_flags
 from protocol.address import parse_endpoint, resolve
 from protocol.errors import FormationError, LinkError
 
@@ -21,6 +21,22 @@ def originals(frames: Iterable[RawFrame]) -> list[RawFrame]:
     the GCS's place would have heard (relays and refused input are left out)."""
     keep = Originals()
     return [f for f in frames if keep(f.time_ns, f.flags, f.data)]
+
+
+def of_network(frames: list[RawFrame], network: int | None) -> list[RawFrame]:
+    """The frames that crossed one of the station's networks (None: there must be only one, as
+    one MAVLink stream cannot hold two networks' overlapping system ids)."""
+    networks = sorted({network_of_flags(f.flags) for f in frames})
+    if network is None:
+        if len(networks) > 1:
+            raise FormationError(
+                f"the recording spans networks {', '.join(map(str, networks))}: "
+                "give --network K (their system ids overlap)"
+            )
+        return frames
+    if network not in networks:
+        raise FormationError(f"no traffic of network {network} in the recording")
+    return [f for f in frames if network_of_flags(f.flags) == network]
 
 
 def tlog(frames: Iterable[RawFrame]) -> bytes:

@@ -40,10 +40,11 @@ from gcs.recording.wire import (
     RAW_TOPIC,
     SCENE,
     START,
+    network_of_flags,
     split_records,
 )
 from protocol.geodetic import DEFAULT_ORIGIN
-from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.mavlink import MAVLinkMessage, dialect, vehicle_id
 
 CHUNK_BYTES = 512 * 1024
 RAW_MESSAGE_BYTES = 64 * 1024
@@ -116,7 +117,7 @@ class McapRecording:
         decoded = self._decoder.json(data)
         if decoded is not None:
             cls, document = decoded
-            channel = self._decoded_channel(data[5], cls)
+            channel = self._decoded_channel(vehicle_id(network_of_flags(flags), data[5]), cls)
             self._mcap.add_message(channel, time_ns, document, time_ns)
 
     def _decoded_channel(self, system_id: int, cls: type[MAVLinkMessage]) -> int:
