@@ -98,7 +98,7 @@ class ScaleMeter(Meter):
         self._last_rx: float | None = None
 
     def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
-        super().frame(direction, time_s, peer, raw, msg)
+        super().frame(direction, time_s, peer, raw, msg, network)
         if direction == "rx" and self.measuring:
             if self._last_rx is not None:
                 self.longest_gap = max(self.longest_gap, time_s - self._last_rx)
