@@ -76,8 +76,13 @@ class Roster:
         return [s for s in self.members if s not in self.lost]
 
     def interrupting(self) -> bool:
-        """Whether the phase must end: a vehicle was lost, or one was admitted (`replan`)."""
-        return bool(self.lost) or (self.config.on_loss == LossPolicy.REPLAN and bool(self.admitted))
+        """Whether the phase must end: a vehicle was lost a slot period ago or more, or one was
+        admitted (`replan`). The slot's wait takes out together the vehicles that fell silent
+        together (a fleet process that died): each sends a state every slot, so their last
+        frames, and the moments they are declared lost, lie within a slot of one another."""
+        if self.lost and self._clock() - min(self.lost.values()) >= 1.0 / self.config.slot_rate:
+            return True
+        return self.config.on_loss == LossPolicy.REPLAN and bool(self.admitted)
 
     def room(self) -> int:
         """How many more vehicles the swarm takes."""

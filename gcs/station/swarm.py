@@ -81,6 +81,8 @@ class Tracked:
     kind: VehicleKind | None = None
     local: tuple[float, float] | None = None
     geodetic: tuple[float, float] | None = None
+    before_loss: MAVLinkMessage | None = None
+    """Its last state before it was lost, if it was heard again since and has sent none yet."""
 
     @property
     def network(self) -> int:
@@ -103,8 +105,10 @@ class Tracked:
 
     @property
     def position(self) -> tuple[float, float]:
-        """Where it is for the next decision: its latest state's next position."""
-        return (self.state.next_x, self.state.next_y)
+        """Where it is for the next decision: its latest state's next position (a vehicle lost
+        and heard again: where it was when lost, until its next state)."""
+        state = self.state or self.before_loss
+        return (state.next_x, state.next_y)
 
     def decided(self, slot: int) -> bool:
         """Whether its latest state is its decision for `slot`."""
@@ -162,6 +166,7 @@ class Swarm:
             news = "found"
         elif vehicle.lost:
             vehicle.lost, vehicle.found_s = False, now
+            vehicle.before_loss = vehicle.state or vehicle.before_loss
             vehicle.state = vehicle.target = vehicle.seq = None
             vehicle.local = vehicle.geodetic = vehicle.kind = None
             news = "found"
