@@ -401,11 +401,14 @@ class Link:
         """Pack msg once and send it to every known system not in exclude, one datagram per
         distinct address (udpout: to the remote); returns the frame's bytes."""
         raw = self._pack(msg)
-        if self._remote is not None:
-            self._transmit(raw, msg, [self._remote])
-        else:
-            self._transmit(raw, msg, self._addresses(s for s in self._peers if s not in exclude))
+        self._transmit(raw, msg, self._broadcast_addresses(exclude))
         return raw
+
+    def _broadcast_addresses(self, exclude: Collection[int] = ()) -> list[SockAddr]:
+        """Where a broadcast goes: the udpout remote, else every known system not in exclude."""
+        if self._remote is not None:
+            return [self._remote]
+        return self._addresses(s for s in self._peers if s not in exclude)
 
     def forward(
         self,
@@ -452,9 +455,8 @@ class Link:
         if self._relays:
             self.flush()
         frames = [(self._pack(msg), msg) for msg in messages]
-        addresses = [self._remote] if self._remote is not None else self._addresses(self._peers)
         now = self._clock()
-        for addr in addresses:
+        for addr in self._broadcast_addresses():
             self._send_packed(frames, addr, now)
 
     def _send_packed(
