@@ -17,7 +17,7 @@ from gcs.formations import Formation, Tree
 from gcs.modes import Mode
 from gcs.neighbours import neighbours, sensing_radius
 from gcs.orders import Orders, goals, on_the_wire, orders_for
-from gcs.plan import Phase
+from gcs.plan import Phase, approached
 from gcs.report import PhaseReport, PhaseTally, SimParams
 from gcs.scenario import Scenario, Step, phases_of
 from vehicle_sim import noise
@@ -206,7 +206,9 @@ def run_phase(
     trajectory = [state.positions]
     calm = 0
     for slot in range(first_slot, first_slot + params.max_slots):
-        calm = calm + 1 if step(state, orders, slot, seed, params) else 0
+        settled = step(state, orders, slot, seed, params)
+        there = approached(phase, on_the_wire(state.positions), params.rule.ring_width)
+        calm = calm + 1 if settled or there else 0
         trajectory.append(state.positions)
         if calm >= params.hold:
             break

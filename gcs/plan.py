@@ -63,6 +63,16 @@ def approach(positions: np.ndarray, center: np.ndarray, d0: float) -> Phase | No
     return Phase("approach", PhaseKind.APPROACH, goals, cost, translation=translation)
 
 
+def approached(phase: Phase, positions: np.ndarray, tolerance: float) -> bool:
+    """Whether an approach phase is over (eq 66, 67): the swarm's centroid is within `tolerance`
+    of where the phase moves it, however far a straggler still is from its own goal (the forming
+    phase after it is planned from where the vehicles are)."""
+    if phase.kind != PhaseKind.APPROACH:
+        return False
+    offset = positions.mean(axis=0) - phase.goals.mean(axis=0)
+    return float(np.hypot(*offset)) <= tolerance
+
+
 def form_phase(
     positions: np.ndarray,
     formation: Formation,

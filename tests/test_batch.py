@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from gcs import formations
-from gcs.batch_simulator import simulate_conversion, simulate_scenario
+from gcs.batch_simulator import run_phase, simulate_conversion, simulate_scenario
+from gcs.modes import PhaseKind
+from gcs.plan import Phase
 from gcs.report import SimParams
 from gcs.scenario import PAPER
 from protocol.errors import FormationError
@@ -78,6 +80,21 @@ def test_far_center_approaches_then_forms():
     # They moved together: everybody by about the same translation.
     assert np.abs(moved - moved.mean(axis=0)).max() < 5.0
     assert runs[1].trajectory[-1].mean(axis=0) == pytest.approx([-900.0, 0.0], abs=2.0)
+
+
+def test_an_approach_ends_when_the_centroid_is_there_not_when_the_last_arrives():
+    grid = np.stack(np.meshgrid(np.arange(15.0), np.arange(14.0)), -1).reshape(-1, 2) * 20.0
+    translation = np.array([30.0, 0.0])
+    goals = grid + translation
+    goals[0] -= [300.0, 0.0]  # a straggler: 54 slots at U_max to its goal, the others 6
+    phase = Phase("approach", PhaseKind.APPROACH, goals, 0.0, translation=translation)
+    formation = formations.circle(len(grid), 28800.0 * len(grid) / 15)
+    run = run_phase(grid, phase, formation, SimParams(), seed=0)
+    assert run.report.reached and run.report.collisions == 0
+    assert run.report.slots < 30
+    final = run.trajectory[-1]
+    assert np.linalg.norm(final[0] - goals[0]) > 100.0
+    assert np.linalg.norm(final[1:] - goals[1:], axis=1).max() < 2 * RuleParams().ring_width
 
 
 def test_leader_then_center_refines_the_formation():

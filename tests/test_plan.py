@@ -9,7 +9,7 @@ from gcs.batch_simulator import simulate_conversion, simulate_scenario
 from gcs.formations import Tree
 from gcs.modes import Mode
 from gcs.orders import orders_for
-from gcs.plan import approach_threshold, plan_conversion
+from gcs.plan import approach_threshold, approached, plan_conversion
 from gcs.scenario import Scenario, Step, load_scenario, phases_of
 from protocol.errors import FormationError
 from vehicle_sim import paper
@@ -62,6 +62,18 @@ def test_far_operator_center_approaches_first(start):
         assign_center(approach.goals, formation, center).cost
     )
     assert plan.estimated_cost == pytest.approx(approach.estimated_cost + form.estimated_cost)
+
+
+def test_an_approach_is_over_once_the_centroid_is_there(start):
+    formation = formations.circle(15, AREA)
+    plan = plan_conversion(start, formation, "center", center=np.array([2000.0, 0.0]), d0=50.0)
+    approach, form = plan.phases
+    straggler = approach.goals.copy()
+    straggler[0] -= [20.0, 0.0]  # 20 m short: the centroid is 1.33 m short
+    assert approached(approach, straggler, tolerance=1.5)
+    assert not approached(approach, straggler, tolerance=1.2)
+    assert not approached(approach, start, tolerance=1.5)
+    assert not approached(form, form.goals, tolerance=1.5)  # a forming phase ends by arrival
 
 
 def test_default_approach_threshold_is_the_formation_radius():

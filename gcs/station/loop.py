@@ -27,7 +27,7 @@ from gcs import formations
 from gcs.formations import Formation
 from gcs.neighbours import neighbours, sensing_radius
 from gcs.orders import Orders, goals, orders_for
-from gcs.plan import Phase
+from gcs.plan import Phase, approached
 from gcs.report import PhaseReport, PhaseTally, SimParams
 from gcs.scenario import Scenario, Step, phases_of
 from gcs.station.hosted import Host, HostedMessage
@@ -296,7 +296,9 @@ class Station:
         next_slot_s = self._clock()
         while slots < sim.max_slots and calm < sim.hold and not self.roster.interrupting():
             next_slot_s += 1.0 / self.config.slot_rate
-            calm = calm + 1 if fly_slot(flight, next_slot_s) else 0
+            settled = fly_slot(flight, next_slot_s)
+            there = approached(phase, self._reported(), sim.rule.ring_width)
+            calm = calm + 1 if settled or there else 0
             slots += 1
         interrupted = self.roster.interrupting()
         final = self._reported()
