@@ -113,3 +113,10 @@ def test_an_unknown_tree_exits_2_with_one_line(command):
     assert "--tree: invalid choice: 'chain' (choose from 'star', 'paper')" in result.stderr
     assert "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_the_ground_station_refuses_the_batch_simulators_state_loss():
+    result = formation("gcs", "--state-loss", "0.1")
+    assert result.returncode == 2
+    assert "unrecognized arguments: --state-loss 0.1" in result.stderr
+    assert "Traceback" not in result.stderr

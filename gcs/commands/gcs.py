@@ -72,7 +72,7 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-log", action="store_true", help="record nothing")
     add_process_options(parser)
-    add_sim_options(parser)
+    add_sim_options(parser, batch=False)
     add_live_option(parser)
 
 

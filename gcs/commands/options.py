@@ -65,13 +65,16 @@ def formation_and_start(args: argparse.Namespace) -> tuple[formations.Formation,
     return formations.make(args.formation, n, area_of(args, n)), start
 
 
-def add_sim_options(parser: argparse.ArgumentParser) -> None:
-    """The rule's parameters and how a phase is judged: collisions and the slot limit."""
+def add_sim_options(parser: argparse.ArgumentParser, batch: bool = True) -> None:
+    """The rule's parameters and how a phase is judged: collisions and the slot limit; with
+    batch, the batch simulator's state loss (a ground station's losses are its link's)."""
     add_rule_options(parser)
     sim = SimParams()
     group = parser.add_argument_group("phases")
     group.add_argument("--collision-distance", type=float, default=sim.collision_distance)
     group.add_argument("--max-slots", type=int, default=sim.max_slots)
+    if not batch:
+        return
     group.add_argument(
         "--state-loss",
         type=float,
@@ -83,6 +86,7 @@ def add_sim_options(parser: argparse.ArgumentParser) -> None:
 
 def sim_params(args: argparse.Namespace) -> SimParams:
     """The SimParams the options of `add_sim_options` describe (FormationError on nonsense)."""
+    state_loss = getattr(args, "state_loss", SimParams.state_loss)
     return SimParams(
-        rule_params(args), args.collision_distance, args.max_slots, state_loss=args.state_loss
+        rule_params(args), args.collision_distance, args.max_slots, state_loss=state_loss
     )
