@@ -1,8 +1,9 @@
 """Link impairment: seeded loss and delay of datagrams, for tests and for rehearsing a bad radio.
 
 Each direction of an impaired link (out, in) has its own random stream, keyed by the seed, the
-link's own system id and the direction, so a ground station and its vehicles given the same
-seed still lose different datagrams. For every datagram the stream draws two numbers, whatever
+link's own system (its swarm-wide id: network and system id) and the direction, so a ground
+station and its vehicles given the same seed still lose different datagrams, and so do a
+station's links to several networks. For every datagram the stream draws two numbers, whatever
 the parameters: u decides the loss (dropped when u < loss), v the delay, delay + jitter * v,
 uniform on [delay, delay + jitter). The same seed thus drops the same datagrams of the same
 sequence for any delay and jitter. Datagrams held for different delays may overtake each other,

@@ -23,7 +23,7 @@ from typing import Literal
 from protocol.address import Endpoint, SockAddr, parse_endpoint, resolve
 from protocol.errors import AddressInUseError, LinkError, UnknownSystemError
 from protocol.impair import Channel, Impairment, Way
-from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.mavlink import MAVLinkMessage, dialect, vehicle_id
 from protocol.signing import KEY_BYTES, Parser, keep_fresh, sign_outgoing
 
 logger = logging.getLogger(__name__)
@@ -186,8 +186,9 @@ class Link:
         self._out: Channel[_Held] | None = None
         self._in: Channel[_Held] | None = None
         if impairment is not None:
-            self._out = Channel(impairment, source_system, "out")
-            self._in = Channel(impairment, source_system, "in")
+            system = vehicle_id(network, source_system)  # one stream per link of a station
+            self._out = Channel(impairment, system, "out")
+            self._in = Channel(impairment, system, "in")
         self._allowed = None if allowed_systems is None else frozenset(allowed_systems)
         self._peers: dict[int, Peer] = {}
         self._relays: dict[SockAddr, list[tuple[bytes, MAVLinkMessage]]] = {}

@@ -17,7 +17,7 @@ from gcs.recording.recorder import Recorder
 from protocol.errors import FormationError
 from protocol.impair import Channel, Impairment, parse_impairment
 from protocol.link import Link, Received
-from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
+from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect, vehicle_id
 
 N = 2000
 LOSS = 0.3
@@ -207,6 +207,25 @@ def test_outgoing_loss_keeps_about_1_minus_loss_and_counts_the_rest(hub, vehicle
     assert len(got) == vehicle.stats.tx.total() == N - vehicle.stats.impaired["dropped_out"]
     assert vehicle.stats.summary()["impaired"] == dict(vehicle.stats.impaired)
     assert set(vehicle.stats.impaired) == {"dropped_out"}
+
+
+def test_the_same_system_in_another_network_loses_other_datagrams(hub) -> None:
+    impairment, kept = Impairment(loss=LOSS, seed=11), {}
+    for network in (0, 1):
+        address = f"udpout:127.0.0.1:{hub.port}"
+        with Link(
+            address,
+            source_system=1,
+            source_component=VEHICLE_COMPID,
+            impairment=impairment,
+            network=network,
+        ) as vehicle:
+            got, _ = exchange(vehicle, hub, N)
+        kept[network] = [received.msg.slot for received in got]
+    for network, system in ((0, 1), (1, vehicle_id(1, 1))):
+        drawn = fates(impairment, system=system)
+        assert kept[network] == [slot for slot, fate in enumerate(drawn) if fate is not None]
+    assert kept[0] != kept[1]
 
 
 @pytest.mark.parametrize("vehicle", [Impairment(loss=LOSS, seed=11)], indirect=True)

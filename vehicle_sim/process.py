@@ -67,6 +67,7 @@ def open_link(
         signing_key=signing_key,
         link_id=config.network,  # a signed stream is (link id, system, component): one a network
         impairment=impairment,
+        network=config.network,
     )
 
 
