@@ -196,7 +196,7 @@ class Children:
     only printed) and the run would go on.
     """
 
-    def __init__(self, on_exit: Callable[[int, int], None] = lambda sysid, status: None) -> None:
+    def __init__(self, on_exit: Callable[[int, int], None] = lambda vehicle, status: None) -> None:
         self.processes: dict[int, subprocess.Popen] = {}
         self.exited: dict[int, int] = {}
         self.interrupted = False
@@ -266,8 +266,10 @@ def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list
         receive_buffer=receive_buffer_for(frames_per_s),
     )
 
-    def exited(sysid: int, status: int) -> None:
-        observer.event(time.time(), EventKind.VEHICLE_EXITED, {"sysid": sysid, "status": status})
+    def exited(vehicle: int, status: int) -> None:
+        observer.event(
+            time.time(), EventKind.VEHICLE_EXITED, {"vehicle": vehicle, "status": status}
+        )
 
     starts = random_start(n, config.seed, side=start_side_for(n))
     with contextlib.closing(networks), Children(exited) as children:

@@ -143,8 +143,8 @@ def test_mavproxy_routes_a_mixed_swarm_that_flies_without_collision(spawn, tmp_p
     assert [p["name"] for p in phases] == [run.report.name for run in planned]
     assert all(p["reached"] and p["collisions"] == 0 for p in phases), phases
     events = [json.loads(line) for line in gcs.stderr.lines if line.startswith("{")]
-    found = {e["sysid"] for e in events if e["event"] == "vehicle_found"}
-    hosted = {(e["sysid"], e["kind"]) for e in events if e["event"] == "vehicle_kind"}
+    found = {e["vehicle"] for e in events if e["event"] == "vehicle_found"}
+    hosted = {(e["vehicle"], e["kind"]) for e in events if e["event"] == "vehicle_kind"}
     assert found == {1, 2, 3, 4} and hosted == {(3, "px4"), (4, "ardupilot")}
     assert fleet.stop() == 0, "\n".join(fleet.stderr.lines)
     reports = [json.loads(line) for line in fleet.stdout.lines]

@@ -100,17 +100,17 @@ def test_a_decoded_channel_appears_with_its_first_frame_and_carries_the_recordin
 
 def test_every_event_reaches_the_log_whatever_its_kind(live):
     with watching(live, ["/events", "/log"]) as client:
-        live.event(time.time(), EventKind.VEHICLE_LOST, {"sysid": 2, "silent_s": 1.25})
-        live.event(time.time(), "failsafe_entered", {"sysid": 4, "at": np.float32(1.5)})
+        live.event(time.time(), EventKind.VEHICLE_LOST, {"vehicle": 2, "silent_s": 1.25})
+        live.event(time.time(), "failsafe_entered", {"vehicle": 4, "at": np.float32(1.5)})
         got = [client.receive(WAIT_S) for _ in range(4)]
     logs = [m.json() for m in got if m.topic == "/log"]
     events = [m.json() for m in got if m.topic == "/events"]
     assert [line["message"] for line in logs] == [
-        "vehicle_lost: sysid=2, silent_s=1.25",
-        "failsafe_entered: sysid=4, at=1.5",
+        "vehicle_lost: vehicle=2, silent_s=1.25",
+        "failsafe_entered: vehicle=4, at=1.5",
     ]
     assert logs[0]["level"] == 3  # WARNING
-    assert events[1] == {"kind": "failsafe_entered", "data": {"sysid": 4, "at": 1.5}}
+    assert events[1] == {"kind": "failsafe_entered", "data": {"vehicle": 4, "at": 1.5}}
 
 
 def test_a_malformed_frame_is_served_raw_as_dropped_and_never_decoded(live):

@@ -151,7 +151,7 @@ def test_one_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path, m
             "--slot-rate=12",
         )
     assert gcs.wait(timeout=240) == 0
-    found = {gcs.event("vehicle_found", nth=k)["sysid"] for k in range(1, 9)}
+    found = {gcs.event("vehicle_found", nth=k)["vehicle"] for k in range(1, 9)}
     assert found == {1, 2, 3, 4, 257, 258, 259, 260}
     phases = json.loads(gcs.stdout.lines[-1])["phases"]
     assert len(phases) == 5

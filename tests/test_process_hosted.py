@@ -41,4 +41,4 @@ def test_a_mixed_swarm_of_processes_flies_a_circle_then_a_line_without_collision
     assert names[0].startswith("circle") and names[-1].startswith("line"), names
     assert all(p["reached"] and p["collisions"] == 0 for p in phases), phases
     hosted = [json.loads(line) for line in gcs.stderr.lines if '"vehicle_kind"' in line]
-    assert {(e["sysid"], e["kind"]) for e in hosted} == {(2, "px4"), (4, "ardupilot")}
+    assert {(e["vehicle"], e["kind"]) for e in hosted} == {(2, "px4"), (4, "ardupilot")}

@@ -181,7 +181,7 @@ def test_a_mixed_swarm_two_of_six_plain_flies_the_paper_scenario_without_collisi
         assert set(phase) == PHASE_KEYS and phase["vehicles"] == 6
         assert phase["reached"] and phase["collisions"] == 0, phase
     events = read_recording(tmp_path / result["log"]).events
-    kinds = {e.data["sysid"]: e.data["kind"] for e in events if e.kind == "vehicle_kind"}
+    kinds = {e.data["vehicle"]: e.data["kind"] for e in events if e.kind == "vehicle_kind"}
     assert kinds == {5: "px4", 6: "px4"}
     hosting = [line for line in launch.stderr.lines if "hosting its rule" in line]
     assert hosting == [
@@ -214,7 +214,9 @@ def test_plain_vehicles_only_fly_a_scenario_around_the_origin_given(spawn, tmp_p
     assert [p["name"] for p in result["phases"]] == ["circle (center)", "line (leader)"]
     assert all(p["reached"] and p["collisions"] == 0 for p in result["phases"])
     recording = read_recording(tmp_path / result["log"])
-    kinds = {e.data["sysid"]: e.data["kind"] for e in recording.events if e.kind == "vehicle_kind"}
+    kinds = {
+        e.data["vehicle"]: e.data["kind"] for e in recording.events if e.kind == "vehicle_kind"
+    }
     assert kinds == dict.fromkeys(range(1, 5), "ardupilot")
     # Each GLOBAL_POSITION_INT is its LOCAL_POSITION_NED (sent just before) around Cape Town.
     local = {m.get_srcSystem(): m for m in received(recording.frames, "LOCAL_POSITION_NED")}
@@ -236,9 +238,9 @@ def test_a_mixed_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_pat
     assert len(phases) == 5
     assert all(p["reached"] and p["collisions"] == 0 and p["vehicles"] == 8 for p in phases)
     recording = read_recording(tmp_path / result["log"])
-    found = sorted(e.data["sysid"] for e in recording.events if e.kind == "vehicle_found")
+    found = sorted(e.data["vehicle"] for e in recording.events if e.kind == "vehicle_found")
     assert found == [1, 2, 3, 4, 257, 258, 259, 260]
-    hosted = sorted(e.data["sysid"] for e in recording.events if e.kind == "vehicle_kind")
+    hosted = sorted(e.data["vehicle"] for e in recording.events if e.kind == "vehicle_kind")
     assert hosted == [259, 260]  # the last two of the swarm, in the second network
     lines = "\n".join(launch.stderr.lines)
     assert "vehicle 1:3 is a stock px4 autopilot" in lines

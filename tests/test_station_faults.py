@@ -199,7 +199,7 @@ def test_a_late_vehicle_is_admitted_and_the_phase_planned_again_with_it(fleet, h
         late.cancel()
     assert results[0].vehicles == 3 and results[0].interrupted
     assert results[-1].vehicles == 4 and results[-1].report.reached
-    assert events.of(EventKind.VEHICLE_ADMITTED) == [{"sysid": 4}]
+    assert events.of(EventKind.VEHICLE_ADMITTED) == [{"vehicle": 4}]
     assert events.of(EventKind.REPLANNED)[0]["admitted"] == [4]
 
 

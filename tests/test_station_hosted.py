@@ -183,7 +183,7 @@ def test_plain_vehicles_alone_in_lockstep_end_where_the_batch_simulator_ends(fle
     assert np.abs(models - runs[-1].trajectory[-1]).max() <= 1e-9
     flown = np.array([v.position for v in vehicles])  # where the autopilots flew: the setpoints
     assert np.abs(flown - runs[-1].trajectory[-1]).max() < 1e-3
-    kinds = {e["sysid"]: e["kind"] for e in events.of(EventKind.VEHICLE_KIND)}
+    kinds = {e["vehicle"]: e["kind"] for e in events.of(EventKind.VEHICLE_KIND)}
     assert kinds == {1: "px4", 2: "ardupilot", 3: "px4", 4: "px4"}
     assert [v.mode for v in vehicles] == ["OFFBOARD", "GUIDED", "OFFBOARD", "OFFBOARD"]
 
@@ -252,7 +252,7 @@ def test_a_stock_autopilot_that_refuses_or_never_answers_is_left_out_and_the_res
         3: "arming refused (MAV_RESULT_DENIED)",
         4: f"the setpoint mode not accepted within {COMMAND_TIMEOUT_S:g} s",
     }
-    assert [e["sysid"] for e in events.of(EventKind.VEHICLE_REFUSED)] == [3, 4]
+    assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_REFUSED)] == [3, 4]
 
 
 def test_a_mixed_swarm_in_lockstep_flies_the_paper_scenario_without_collision(fleet, hub):
@@ -344,7 +344,9 @@ class LoseAndReturn(NullObserver):
         self.events.event(time_s, kind, data)
         if kind == EventKind.PHASE_STARTED:
             self.running.clear()
-        elif kind == EventKind.VEHICLE_LOST and data["sysid"] == self.gone.sysid and not self.back:
+        elif (
+            kind == EventKind.VEHICLE_LOST and data["vehicle"] == self.gone.sysid and not self.back
+        ):
             again = PlainVehicle(plain(self.gone.sysid, self.gone.position), time.monotonic())
             self._back_running.set()
             self.back = serve_threads([again], self.port, self._back_running)
@@ -378,8 +380,8 @@ def test_a_hosted_vehicle_lost_and_back_is_hosted_anew_and_admitted_again(fleet,
         stop_threads(threads, running)
         observer.close()
     events = observer.events
-    assert [e["sysid"] for e in events.of(EventKind.VEHICLE_ADMITTED)] == [4]
-    assert [e["sysid"] for e in events.of(EventKind.VEHICLE_KIND)] == [2, 4, 4]
+    assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_ADMITTED)] == [4]
+    assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_KIND)] == [2, 4, 4]
     assert results[-1].vehicles == n and results[-1].report.reached
     assert all(r.report.collisions == 0 for r in results)
     assert sorted(station.host.vehicles) == [2, 4]

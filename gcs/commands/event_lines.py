@@ -34,9 +34,9 @@ class ProgressLines(NullObserver):
             print(f"{self._prefix}: {line}", file=self._stream, flush=True)
 
     def _line(self, kind: EventKind, data: dict) -> str | None:
-        name = vehicle_name(data["sysid"]) if "sysid" in data else None
+        name = vehicle_name(data["vehicle"]) if "vehicle" in data else None
         if kind == EventKind.VEHICLE_FOUND:
-            self._found.add(data["sysid"])
+            self._found.add(data["vehicle"])
             return f"vehicle {name} found ({len(self._found)} so far)"
         if kind == EventKind.VEHICLE_LOST:
             return f"vehicle {name} lost (silent {data['silent_s']:.1f} s)"

@@ -84,9 +84,9 @@ def _mark_faults(axes, recording: Recording) -> None:
         points = []
         for event in recording.events:
             scene = _scene_before(recording.scenes, event.time_ns)
-            sysid = event.data.get("sysid")
-            if event.kind == kind and scene is not None and sysid in scene.positions:
-                points.append(scene.positions[sysid])
+            vehicle = event.data.get("vehicle")
+            if event.kind == kind and scene is not None and vehicle in scene.positions:
+                points.append(scene.positions[vehicle])
         if points:
             xy = zip(*points, strict=True)
             axes.scatter(*xy, marker=marker, s=90, color=colour, label=label, zorder=4)

@@ -15,8 +15,9 @@ from protocol.mavlink import dialect, is_vehicle_sysid, vehicle_id, vehicle_name
 
 REPORT_FIELDS = REPORT_NAMES
 """gcs.report.PhaseReport's figures, shown when phase_finished events carry them."""
-SYSTEM_KEYS = ("system", "sysid", "system_id")
-"""Where vehicle_found and vehicle_lost events may put the vehicle's system id."""
+SYSTEM_KEYS = ("vehicle", "system", "sysid", "system_id")
+"""Where vehicle_found and vehicle_lost events may put the vehicle's id (ours: "vehicle", the
+swarm-wide id; "sysid" in recordings made before it; the others: other tools')."""
 FAULT_EVENTS = ("vehicle_lost", "vehicle_exited", "vehicle_admitted", "replanned")
 FAILSAFE_WORD = "failsafe"
 """A vehicle's STATUSTEXT with this word: its failsafe entered or left."""

@@ -424,7 +424,7 @@ class Station:
     def _classify(self, now: float) -> None:
         """Host the rule of every vehicle found to be a stock autopilot."""
         for vehicle in self.swarm.new_kinds(now):
-            data = {"sysid": vehicle.id, "kind": vehicle.kind, "position": vehicle.reported}
+            data = {"vehicle": vehicle.id, "kind": vehicle.kind, "position": vehicle.reported}
             self._event(EventKind.VEHICLE_KIND, data)
             self._take_hosted(self.host.add(vehicle, now))
 
@@ -448,7 +448,7 @@ class Station:
         news, vehicle = self.swarm.heard(msg, self._clock(), received.network)
         if news == "found":
             self._event(
-                EventKind.VEHICLE_FOUND, {"sysid": vehicle.id, "address": list(received.peer)}
+                EventKind.VEHICLE_FOUND, {"vehicle": vehicle.id, "address": list(received.peer)}
             )
         elif news is not None:
             self._refuse(f"{msg.get_type()} {news}", msg, received.network)
@@ -456,7 +456,7 @@ class Station:
         if vehicle is None:
             return
         if msg.get_type() == "STATUSTEXT":
-            text = {"sysid": vehicle.id, "severity": msg.severity, "text": msg.text}
+            text = {"vehicle": vehicle.id, "severity": msg.severity, "text": msg.text}
             self._event(EventKind.VEHICLE_STATUS, text)
         elif msg.get_type() == "COMMAND_ACK" and vehicle.id in self.host:
             self.host.acknowledged(vehicle.id, msg, self._clock())
@@ -555,7 +555,7 @@ class Station:
     def _refuse(self, reason: str, msg: MAVLinkMessage, network: int) -> None:
         self.refused[reason] += 1
         sender = vehicle_id(network, msg.get_srcSystem())
-        self._event(EventKind.REFUSED_INPUT, {"reason": reason, "sysid": sender})
+        self._event(EventKind.REFUSED_INPUT, {"reason": reason, "vehicle": sender})
 
     def _scene(self, flight: _Flight, positions: np.ndarray) -> None:
         current = goals(flight.orders, positions)

@@ -95,7 +95,7 @@ class Roster:
         ends, under `abort`)."""
         for vehicle in self.swarm.newly_lost(now, self.config.lost_after_s):
             silent = now - vehicle.heard_s
-            self._event(EventKind.VEHICLE_LOST, {"sysid": vehicle.id, "silent_s": silent})
+            self._event(EventKind.VEHICLE_LOST, {"vehicle": vehicle.id, "silent_s": silent})
             self.admitted.pop(vehicle.id, None)
             self.host.remove(vehicle.id)  # if it comes back, it is told apart and hosted anew
             if vehicle.id not in self.robot or vehicle.id in self.lost:
@@ -112,7 +112,7 @@ class Roster:
             if key in self.left_out:
                 continue
             self.left_out[key] = reason
-            self._event(EventKind.VEHICLE_REFUSED, {"sysid": key, "reason": reason})
+            self._event(EventKind.VEHICLE_REFUSED, {"vehicle": key, "reason": reason})
             if key in self.robot and key not in self.lost:
                 self.lost[key] = now
 
@@ -139,7 +139,7 @@ class Roster:
             vehicle = self.swarm.vehicles[key]
             if vehicle.armed and vehicle.state is not None:
                 self.admitted[key] = now
-                self._event(EventKind.VEHICLE_ADMITTED, {"sysid": key})
+                self._event(EventKind.VEHICLE_ADMITTED, {"vehicle": key})
 
     # -- between phases -----------------------------------------------------------------------
 
