@@ -12,9 +12,7 @@ from harness import CLI, Child
 
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID
-from vehicle_sim.autopilot import PlainConfig, PlainVehicle
-from vehicle_sim.process import open_link, serve
-from vehicle_sim.vehicle import Vehicle
+from vehicle_sim.process import open_link, serve, vehicle_of
 
 
 @pytest.fixture(name="spawn")
@@ -52,10 +50,7 @@ def fleet_fixture() -> Iterator:
     threads, links = [], []
 
     def start(configs, port: int, running: threading.Event = everyone) -> list:
-        vehicles = [
-            (PlainVehicle if isinstance(c, PlainConfig) else Vehicle)(c, time.monotonic())
-            for c in configs
-        ]
+        vehicles = [vehicle_of(c, time.monotonic()) for c in configs]
         for vehicle in vehicles:
             link = open_link(vehicle.config, f"udpout:127.0.0.1:{port}")
             thread = threading.Thread(
