@@ -341,7 +341,7 @@ def test_a_fleet_process_in_lockstep_ends_where_the_batch_simulator_ends(spawn):
     runs = simulate_scenario(random_start(n, seed), scenario, params, seed)
     assert_same_run(phases, reports, runs)
     # The GCS saw six systems, none missing a frame from its sequence numbers.
-    found = [gcs.event(EventKind.VEHICLE_FOUND, sysid=k) for k in range(1, n + 1)]
+    found = [gcs.event(EventKind.VEHICLE_FOUND, vehicle=k) for k in range(1, n + 1)]
     assert len(found) == n
     line = gcs.stderr.wait(lambda s: s.startswith("formation gcs: link "))
     summary = json.loads(line.removeprefix("formation gcs: link "))

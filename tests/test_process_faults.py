@@ -93,7 +93,7 @@ def test_a_vehicle_added_mid_run_is_admitted_and_flies_the_next_plan(spawn):
     start_vehicles(spawn, port, range(1, 4), 4)
     gcs.event("phase_started")
     start_vehicles(spawn, port, [4], 4)
-    gcs.event("vehicle_admitted", sysid=4)
+    gcs.event("vehicle_admitted", vehicle=4)
     first, *rest = results(gcs)
     assert first["vehicles"] == 3 and first["interrupted"]
     assert rest[-1]["vehicles"] == 4 and rest[-1]["reached"]

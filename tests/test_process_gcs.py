@@ -36,15 +36,15 @@ def test_it_finds_vehicles_arms_them_and_notices_when_one_falls_silent(spawn):
     gcs = spawn(*gcs_args("--vehicles=2", "--formation=line", "--lost-after=2", fast))
     port = gcs_port(gcs)
     first = spawn(*vehicle_args(1, port, fast))
-    found = gcs.event("vehicle_found", sysid=1)
+    found = gcs.event("vehicle_found", vehicle=1)
     assert found["address"][0] == "127.0.0.1"
     first.process.kill()
-    lost = gcs.event("vehicle_lost", sysid=1)
+    lost = gcs.event("vehicle_lost", vehicle=1)
     assert lost["silent_s"] >= 2.0
     again = spawn(*vehicle_args(1, port, fast))
-    gcs.event("vehicle_found", sysid=1, nth=2)
+    gcs.event("vehicle_found", vehicle=1, nth=2)
     second = spawn(*vehicle_args(2, port, fast))
-    gcs.event("vehicle_found", sysid=2)
+    gcs.event("vehicle_found", vehicle=2)
     gcs.event("phase_finished")
     assert gcs.wait() == 0
     for vehicle in (again, second):
@@ -116,12 +116,12 @@ def test_bad_input_is_counted_or_refused_and_the_run_completes(spawn):
             raw.sendto(datagram, ("127.0.0.1", port))
     with Link(f"udpout:127.0.0.1:{port}", source_system=77, source_component=1) as stranger:
         stranger.send(dialect.MAVLink_formation_state_message(0, 0, 1.0, 2.0, 1.0, 2.0, 0))
-        gcs.event("refused_input", sysid=77)
+        gcs.event("refused_input", vehicle=77)
     vehicles = [spawn(*vehicle_args(s, port, "--lockstep")) for s in (1, 2)]
     with Link(f"udpout:127.0.0.1:{port}", source_system=2, source_component=1) as impostor:
-        gcs.event("vehicle_found", sysid=2)
+        gcs.event("vehicle_found", vehicle=2)
         impostor.send(dialect.MAVLink_formation_state_message(0, 0, math.nan, 0, 0, 0, 0))
-        gcs.event("refused_input", sysid=2)
+        gcs.event("refused_input", vehicle=2)
     assert gcs.wait() == 0
     (phase,) = json.loads(gcs.stdout.lines[-1])["phases"]
     assert phase["reached"]
