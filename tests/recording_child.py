@@ -13,6 +13,7 @@ runs until a signal: SIGINT and SIGTERM finish the recording (exit status 130 an
 
 import argparse
 import math
+import signal
 import socket
 import sys
 import time
@@ -134,6 +135,9 @@ def main() -> int:
     parser.add_argument("--slots", type=int, default=0)
     parser.add_argument("--period", type=float, default=0.02)
     args = parser.parse_args()
+    # As a GCS started from a terminal: tests run in the background of a script inherit an
+    # ignored SIGINT, which finish_on_signals leaves ignored.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     recorder = Recorder(args.out, parameters=vars(args), seed=7, link="udpin:127.0.0.1:0")
     finish_on_signals(recorder)
     try:

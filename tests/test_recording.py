@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import signal
 import socket
 import time
 from dataclasses import dataclass
@@ -15,7 +16,7 @@ from gcs.recording import foxglove, schemas
 from gcs.recording.decoded import Decoder
 from gcs.recording.metadata import origin_of
 from gcs.recording.reader import read_recording
-from gcs.recording.recorder import Recorder, log_path
+from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.recording.wire import RAW_TOPIC, SCENE_TOPIC, parse_entries
 from protocol.errors import FormationError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, to_local
@@ -375,3 +376,15 @@ def test_log_path_is_in_logs_with_the_time() -> None:
 
     path = log_path(now=datetime(2025, 3, 4, 5, 6, 7, 890000))
     assert path == Path("logs/formation-20250304-050607-890.mcap")
+
+
+def test_a_signal_the_process_was_started_ignoring_stays_ignored(tmp_path: Path) -> None:
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in the background of a script
+    try:
+        with Recorder(tmp_path / "run.mcap") as recorder:
+            finish_on_signals(recorder, (signal.SIGINT,))
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            recorder.event(time.time(), "still", {})
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert [event.kind for event in read_recording(tmp_path / "run.mcap").events] == ["still"]

@@ -212,15 +212,18 @@ def finish_on_signals(
 ) -> None:
     """On each of signals, finish the recording, then do what the signal did before: call the
     handler installed before (SIGINT's default raises KeyboardInterrupt), or exit with status
-    128 + the signal's number if there was none."""
+    128 + the signal's number if there was none. A signal the process was started ignoring
+    (SIGINT in the background of a script) stays ignored, and the recording goes on."""
     for signum in signals:
         previous = signal.getsignal(signum)
+        if previous == signal.SIG_IGN:
+            continue
 
         def handler(number: int, frame, previous=previous) -> None:
             recorder.close()
             if callable(previous):
                 previous(number, frame)
-            elif previous != signal.SIG_IGN:
+            else:
                 raise SystemExit(128 + number)
 
         signal.signal(signum, handler)
