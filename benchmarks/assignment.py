@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from quick import parse_args
 
-from gcs import formations
-from gcs.assignment import assign_center, assign_leader
-from gcs.tables import format_table
+from gcs.output.tables import format_table
+from gcs.planning import formations
+from gcs.planning.assignment import assign_center, assign_leader
 from vehicle_sim import paper
 
 

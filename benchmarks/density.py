@@ -1,10 +1,10 @@
 """The paper scenario at the paper's density, with and without giving way (RuleParams.give_way).
 
 n vehicles from random_start(n, seed) in a square of side start_side_for(n) fly the paper's
-scenario scaled to n (gcs.scenario.paper_scenario: the square with a leader, then the circle, the
-triangle and the circle around the far center, an approach phase before the last) in the batch
-simulator, once per seed, with the default rule and with give_way 0 (the rule of before, the
-baseline) on the same starts and seeds. Per n, case and phase: how many seeds reached, the slots
+scenario scaled to n (gcs.planning.scenario.paper_scenario: the square with a leader, then the
+circle, the triangle and the circle around the far center, an approach phase before the last) in
+the batch simulator, once per seed, with the default rule and with give_way 0 (the rule of before,
+the baseline) on the same starts and seeds. Per n, case and phase: how many seeds reached, the slots
 of each seed ("-": not reached within --max-slots), practical / estimated cost (mean over the
 seeds), collisions (all seeds) and the smallest separation; then per n and case the phases reached
 and the mean wall time of one scenario. The tables are docs/follower-rule.md's; the PNG
@@ -24,11 +24,11 @@ import numpy as np
 from leader_tree import add_swarm_options, fly_all, log_axes, plot_if_asked
 from quick import parse_args
 
-from gcs.batch_simulator import simulate_scenario
-from gcs.plots import plt, save
-from gcs.report import PhaseReport, SimParams
-from gcs.scenario import paper_scenario
-from gcs.tables import format_table
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import PhaseReport, SimParams
+from gcs.output.plots import plt, save
+from gcs.output.tables import format_table
+from gcs.planning.scenario import paper_scenario
 from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 

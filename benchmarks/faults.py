@@ -36,9 +36,9 @@ import numpy as np
 from quick import parse_args
 from state_loss import state_loss_rows
 
-from gcs.plots import plt, save
-from gcs.report import SimParams
-from gcs.tables import format_table
+from gcs.evaluation.report import SimParams
+from gcs.output.plots import plt, save
+from gcs.output.tables import format_table
 from protocol.link import Link
 from vehicle_sim import paper
 from vehicle_sim.failsafe import FailsafeTimes

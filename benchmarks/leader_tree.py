@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 from quick import parse_args
 
-from gcs import formations
-from gcs.batch_simulator import simulate_conversion
+from gcs.evaluation.batch_simulator import simulate_conversion
+from gcs.evaluation.report import PhaseReport, SimParams
 from gcs.experiments.running import TrialRunner
-from gcs.formations import Tree
-from gcs.modes import Mode
-from gcs.plots import plt, save
-from gcs.report import PhaseReport, SimParams
-from gcs.tables import format_table
+from gcs.output.plots import plt, save
+from gcs.output.tables import format_table
+from gcs.planning import formations
+from gcs.planning.formations import Tree
+from gcs.planning.modes import Mode
 from vehicle_sim import paper
 
 FULL = {"sizes": [15, 100, 200, 500, 1000], "seeds": 3, "max_slots": 3000,

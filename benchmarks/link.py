@@ -44,11 +44,11 @@ import gcs
 import protocol
 import vehicle_sim
 from gcs.launcher import Children, LaunchConfig, launch, spread
-from gcs.modes import Mode
-from gcs.scenario import Scenario, Step
+from gcs.output.tables import format_table
+from gcs.planning.modes import Mode
+from gcs.planning.scenario import Scenario, Step
 from gcs.station import Station, StationConfig
 from gcs.station.observer import EventKind, NullObserver
-from gcs.tables import format_table
 from protocol.link import Link, receive_buffer_for
 from protocol.mavlink import GCS_COMPID, GCS_SYSID
 from vehicle_sim import paper

@@ -39,12 +39,12 @@ from mcap.reader import make_reader
 from quick import parse_args
 
 from gcs.live.server import LiveView
+from gcs.output.tables import format_table
 from gcs.recording.channels import SCHEMAS
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder
 from gcs.recording.wire import RAW_TOPIC, RawFrame, parse_entries
 from gcs.station.observer import Observers
-from gcs.tables import format_table
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 

@@ -15,12 +15,12 @@ import time
 import numpy as np
 from quick import parse_args
 
-from gcs import formations
-from gcs.batch_simulator import simulate_conversion
+from gcs.evaluation.batch_simulator import simulate_conversion
+from gcs.evaluation.report import SimParams
 from gcs.experiments.running import TrialRunner
-from gcs.modes import Mode
-from gcs.report import SimParams
-from gcs.tables import format_table
+from gcs.output.tables import format_table
+from gcs.planning import formations
+from gcs.planning.modes import Mode
 from vehicle_sim import paper
 
 CASES = {

@@ -40,9 +40,9 @@ from quick import parse_args
 
 from gcs.commands.gcs import named_scenario
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
+from gcs.output.tables import format_table
 from gcs.station import StationConfig
 from gcs.station.observer import EventKind
-from gcs.tables import format_table
 from protocol.link import DATAGRAM_COST_BYTES, Link, receive_buffer_for
 from protocol.mavlink import DEFAULT_SLOT_RATE, GCS_COMPID, GCS_SYSID
 from vehicle_sim.options import swarm_frame_rate, telemetry_rate_for
@@ -208,7 +208,7 @@ def rmem_max() -> str:
 
 def plot(runs: list[Measured], path: str) -> None:
     """Frames per second in and out of the GCS, CPU shares and peak memory against N."""
-    from gcs.plots import plt, save
+    from gcs.output.plots import plt, save
 
     n = [run.n for run in runs]
     figure, (frames, cpu, memory) = plt.subplots(1, 3, figsize=(15, 4.5))

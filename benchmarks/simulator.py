@@ -13,14 +13,14 @@ from dataclasses import dataclass
 
 from quick import parse_args
 
-from gcs import formations
-from gcs.batch_simulator import SlotState, simulate_conversion, step
+from gcs.evaluation.batch_simulator import SlotState, simulate_conversion, step
+from gcs.evaluation.report import PhaseTally, SimParams
 from gcs.experiments.running import TrialRunner
-from gcs.modes import Mode, PhaseKind
-from gcs.orders import orders_for
-from gcs.plan import form_phase
-from gcs.report import PhaseTally, SimParams
-from gcs.tables import format_table
+from gcs.output.tables import format_table
+from gcs.planning import formations
+from gcs.planning.modes import Mode, PhaseKind
+from gcs.planning.orders import orders_for
+from gcs.planning.plan import form_phase
 from vehicle_sim import paper
 
 

@@ -16,12 +16,12 @@ from typing import TextIO
 import numpy as np
 from quick import parse_args
 
-from gcs.batch_simulator import simulate_scenario
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import SimParams
 from gcs.experiments.running import TrialRunner, trial_seeds
-from gcs.formations import TREES, Tree
-from gcs.report import SimParams
-from gcs.scenario import PAPER
-from gcs.tables import format_table
+from gcs.output.tables import format_table
+from gcs.planning.formations import TREES, Tree
+from gcs.planning.scenario import PAPER
 from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 
@@ -101,7 +101,7 @@ def state_loss_rows(
 
 def plot(rows: list[dict], path: str) -> None:
     """Minimum separation and mean slots against the loss."""
-    from gcs.plots import plt, save
+    from gcs.output.plots import plt, save
 
     figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.5))
     losses = [100 * row["loss"] for row in rows]

@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
-from gcs.scenario import Scenario
+from gcs.planning.scenario import Scenario
 from gcs.station import PhaseResult, Station, StationConfig
 from gcs.station.observer import EventKind, Observer
 from protocol.errors import FormationError

@@ -29,7 +29,7 @@ PHASES = ("approach", "form")
 
 
 def report(name: str, phase: int, slots: int) -> dict:
-    """Figures under the names of gcs.report.PhaseReport."""
+    """Figures under the names of gcs.evaluation.report.PhaseReport."""
     return {
         "name": name,
         "phase": phase,

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs import formations
-from gcs.assignment import assign_center, assign_fixed, assign_leader, assign_random
+from gcs.planning import formations
+from gcs.planning.assignment import assign_center, assign_fixed, assign_leader, assign_random
 from protocol.errors import FormationError
 from vehicle_sim import paper
 

@@ -5,12 +5,12 @@ import sys
 import numpy as np
 import pytest
 
-from gcs import formations
-from gcs.batch_simulator import run_phase, simulate_conversion, simulate_scenario
-from gcs.modes import PhaseKind
-from gcs.plan import Phase
-from gcs.report import SimParams
-from gcs.scenario import PAPER
+from gcs.evaluation.batch_simulator import run_phase, simulate_conversion, simulate_scenario
+from gcs.evaluation.report import SimParams
+from gcs.planning import formations
+from gcs.planning.modes import PhaseKind
+from gcs.planning.plan import Phase
+from gcs.planning.scenario import PAPER
 from protocol.errors import FormationError
 from vehicle_sim import paper
 from vehicle_sim.params import RuleParams

@@ -1,4 +1,5 @@
-"""Tests for gcs.bounds: hand-computed values, rates, the numerical I(W;Xbar), refusals."""
+"""Tests for gcs.evaluation.bounds: hand-computed values, rates, the numerical I(W;Xbar),
+refusals."""
 
 import math
 import time
@@ -10,7 +11,7 @@ from hypothesis import strategies as st
 from scipy import integrate
 from scipy.special import ndtr
 
-from gcs import bounds
+from gcs.evaluation import bounds
 
 E = math.e
 L0 = 120.0

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from harness import receive
 
-from gcs.batch_simulator import simulate_scenario
 from gcs.cli import build_parser, main
 from gcs.commands.gcs import named_scenario, scenario_of
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import SimParams
 from gcs.launcher import LaunchConfig, vehicles_command
-from gcs.report import SimParams
-from gcs.scenario import PAPER, paper_scenario
+from gcs.planning.scenario import PAPER, paper_scenario
 from gcs.station import StationConfig
 from protocol.errors import FormationError
 from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_buffer_for

@@ -25,11 +25,11 @@ from harness import from_system, gcs_port, receive
 from test_process_launch import vehicle_pids
 from test_process_lockstep import assert_same_run
 
-from gcs.batch_simulator import simulate_scenario
 from gcs.cli import main
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import SimParams
 from gcs.launcher import MAX_PER_PROCESS, by_kind, spread
-from gcs.report import SimParams
-from gcs.scenario import PAPER, paper_scenario
+from gcs.planning.scenario import PAPER, paper_scenario
 from gcs.station import Station, StationConfig
 from gcs.station.observer import EventKind, NullObserver
 from protocol.errors import FormationError

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from gcs import formations
+from gcs.planning import formations
 from protocol.errors import FormationError
 from vehicle_sim import paper
 

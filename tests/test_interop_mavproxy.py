@@ -25,8 +25,8 @@ import pytest
 from harness import TIMEOUT_S, free_port, gcs_port, vehicle_args
 from test_process_lockstep import assert_same_run
 
-from gcs.batch_simulator import simulate_scenario
-from gcs.scenario import paper_scenario
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.planning.scenario import paper_scenario
 from protocol.geodetic import DEFAULT_ORIGIN, to_local
 from protocol.mavlink import GCS_SYSID, dialect
 from vehicle_sim.paper import random_start

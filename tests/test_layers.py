@@ -55,6 +55,29 @@ def test_no_vehicle_module_imports_the_ground_stations_libraries():
     assert {path: names for path, names in heavy.items() if names} == {}
 
 
+def submodules(path: Path) -> set[str]:
+    """The modules of ours a module imports, dotted (`gcs.station.loop`)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names.add(node.module)
+    return {name for name in names if name.split(".")[0] in OURS}
+
+
+def test_the_planning_core_imports_neither_the_station_nor_the_commands():
+    wrong = {
+        str(path.relative_to(ROOT)): sorted(
+            name
+            for name in submodules(path)
+            if name.startswith(("gcs.station", "gcs.commands", "gcs.cli", "gcs.launcher"))
+        )
+        for path in modules("gcs/planning")
+    }
+    assert {path: names for path, names in wrong.items() if names} == {}
+
+
 def test_the_rule_is_checked_on_real_imports():
     assert imports(ROOT / "gcs" / "station" / "loop.py") >= {"gcs", "protocol"}
     assert "protocol" in imports(ROOT / "vehicle_sim" / "vehicle.py")

@@ -18,12 +18,12 @@ import pytest
 from harness import CLI
 from mcap.reader import make_reader
 
+from gcs.evaluation.report import REPORT_NAMES
 from gcs.live.client import SUBPROTOCOLS, FoxgloveClient, Message
 from gcs.live.server import LiveView
 from gcs.recording.channels import SCHEMAS
 from gcs.recording.decoded import Decoder
 from gcs.recording.wire import DROPPED, RAW_TOPIC, RawFrame, parse_entries
-from gcs.report import REPORT_NAMES
 from gcs.station.observer import EventKind
 from protocol.geodetic import Origin, to_local
 from protocol.mavlink import dialect

@@ -3,14 +3,14 @@ import json
 import numpy as np
 import pytest
 
-from gcs import formations
-from gcs.assignment import assign_center, assign_leader
-from gcs.batch_simulator import simulate_conversion, simulate_scenario
-from gcs.formations import Tree
-from gcs.modes import Mode
-from gcs.orders import orders_for
-from gcs.plan import approach_threshold, approached, plan_conversion
-from gcs.scenario import Scenario, Step, load_scenario, phases_of
+from gcs.evaluation.batch_simulator import simulate_conversion, simulate_scenario
+from gcs.planning import formations
+from gcs.planning.assignment import assign_center, assign_leader
+from gcs.planning.formations import Tree
+from gcs.planning.modes import Mode
+from gcs.planning.orders import orders_for
+from gcs.planning.plan import approach_threshold, approached, plan_conversion
+from gcs.planning.scenario import Scenario, Step, load_scenario, phases_of
 from protocol.errors import FormationError
 from vehicle_sim import paper
 

@@ -15,9 +15,9 @@ import pytest
 from harness import TIMEOUT_S
 
 from gcs.commands.results import COLUMNS
+from gcs.evaluation.report import REPORT_NAMES
 from gcs.launcher import by_kind, spread
 from gcs.recording.reader import read_recording
-from gcs.report import REPORT_NAMES
 from protocol.geodetic import DEGREES_E7, Origin, to_local
 from protocol.mavlink import dialect
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from harness import gcs_port, vehicle_args
 
-from gcs.batch_simulator import simulate_scenario
-from gcs.report import SimParams
-from gcs.scenario import paper_scenario
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import SimParams
+from gcs.planning.scenario import paper_scenario
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from harness import from_system
 
-from gcs import formations
-from gcs.batch_simulator import (
+from gcs.evaluation.batch_simulator import (
     Received,
     SlotState,
     lost,
@@ -17,11 +16,12 @@ from gcs.batch_simulator import (
     step,
     vehicle_ids,
 )
-from gcs.modes import Mode
-from gcs.neighbours import neighbours
-from gcs.orders import goals, on_the_wire, orders_for
-from gcs.plan import plan_conversion
-from gcs.report import PhaseTally, SimParams
+from gcs.evaluation.neighbours import neighbours
+from gcs.evaluation.report import PhaseTally, SimParams
+from gcs.planning import formations
+from gcs.planning.modes import Mode
+from gcs.planning.orders import goals, on_the_wire, orders_for
+from gcs.planning.plan import plan_conversion
 from protocol.mavlink import GCS_SYSID, StateFlag, dialect
 from protocol.messages import position_target
 from vehicle_sim import paper

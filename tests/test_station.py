@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from harness import from_system
 
-from gcs import formations
-from gcs.batch_simulator import simulate_scenario
-from gcs.modes import Mode, PhaseKind
-from gcs.orders import orders_for
-from gcs.plan import form_phase
-from gcs.report import SimParams
-from gcs.scenario import PAPER, Scenario, Step
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import SimParams
+from gcs.planning import formations
+from gcs.planning.modes import Mode, PhaseKind
+from gcs.planning.orders import orders_for
+from gcs.planning.plan import form_phase
+from gcs.planning.scenario import PAPER, Scenario, Step
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.membership import LossPolicy
 from gcs.station.messages import acknowledged, order_messages

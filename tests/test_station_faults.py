@@ -8,11 +8,11 @@ import threading
 import numpy as np
 import pytest
 
-from gcs import formations
-from gcs.modes import Mode, PhaseKind
-from gcs.orders import Orders, goals, orders_for
-from gcs.plan import form_phase
-from gcs.scenario import Scenario, Step
+from gcs.planning import formations
+from gcs.planning.modes import Mode, PhaseKind
+from gcs.planning.orders import Orders, goals, orders_for
+from gcs.planning.plan import form_phase
+from gcs.planning.scenario import Scenario, Step
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.membership import (
     MAX_ADMIT_BACKOFF,

@@ -12,11 +12,11 @@ from collections import Counter
 import numpy as np
 from harness import from_system
 
-from gcs.batch_simulator import simulate_scenario
-from gcs.modes import Mode
-from gcs.orders import on_the_wire
-from gcs.report import SimParams
-from gcs.scenario import PAPER, Scenario, Step
+from gcs.evaluation.batch_simulator import simulate_scenario
+from gcs.evaluation.report import SimParams
+from gcs.planning.modes import Mode
+from gcs.planning.orders import on_the_wire
+from gcs.planning.scenario import PAPER, Scenario, Step
 from gcs.station import Station, StationConfig
 from gcs.station.hosted import COMMAND_TIMEOUT_S, Handshake
 from gcs.station.observer import EventKind, NullObserver

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from harness import CLI
 
-from gcs import bounds
 from gcs.cli import main
+from gcs.evaluation import bounds
+from gcs.evaluation.report import REPORT_NAMES
 from gcs.experiments import bias
 from gcs.experiments.grid import grid_of, options, parse_axis
 from gcs.experiments.running import trial_seeds
 from gcs.experiments.sweep import trial
-from gcs.modes import Mode
-from gcs.report import REPORT_NAMES
+from gcs.planning.modes import Mode
 from protocol.errors import FormationError
 
 SWEEP = ["experiment", "sweep", "--vary", "sigma=0.5,2", "--vary", "vehicles=6,9"]

@@ -18,7 +18,7 @@ from gcs.experiments import EXPERIMENTS, sweep
 from gcs.experiments.grid import EXAMPLE, Grid, grid_of, options
 from gcs.experiments.output import prepare, write_outputs
 from gcs.experiments.running import Config, TrialRunner
-from gcs.modes import MODES
+from gcs.planning.modes import MODES
 from protocol.errors import FormationError
 
 DEFAULT_ROOT = Path("out/experiments")

@@ -12,9 +12,9 @@ from gcs.commands.event_lines import EventLines, ProgressLines
 from gcs.commands.options import add_area_option, add_sim_options, area_of, sim_params
 from gcs.commands.results import results_json, results_table
 from gcs.live.options import add_live_option, live_observer
-from gcs.modes import MODES, Mode
+from gcs.planning.modes import MODES, Mode
+from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
-from gcs.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
@@ -34,7 +34,7 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario",
         metavar="paper|FILE",
-        help="a scenario: `paper` (the default) or a JSON file (see gcs/scenario.py)",
+        help="a scenario: `paper` (the default) or a JSON file (see gcs/planning/scenario.py)",
     )
     parser.add_argument(
         "--lost-after",

@@ -6,10 +6,10 @@ import argparse
 
 import numpy as np
 
-from gcs import formations
-from gcs.modes import MODES, Mode
-from gcs.positions import load_positions
-from gcs.report import SimParams
+from gcs.evaluation.report import SimParams
+from gcs.planning import formations
+from gcs.planning.modes import MODES, Mode
+from gcs.planning.positions import load_positions
 from protocol.errors import FormationError
 from vehicle_sim import paper
 from vehicle_sim.options import add_rule_options, point, rule_params

@@ -6,9 +6,9 @@ import argparse
 import json
 
 from gcs.commands.options import add_formation_options, formation_and_start
-from gcs.formations import TREES, Tree
-from gcs.plan import Plan, plan_conversion
-from gcs.tables import format_table
+from gcs.output.tables import format_table
+from gcs.planning.formations import TREES, Tree
+from gcs.planning.plan import Plan, plan_conversion
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(json.dumps(plan_to_json(plan, start), indent=2) if args.json else describe(plan, start))
     if args.plot:
-        from gcs.plots import plot_plan
+        from gcs.output.plots import plot_plan
 
         plot_plan(start, plan, args.plot)
     return 0

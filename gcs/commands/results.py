@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from gcs.report import REPORT_NAMES
+from gcs.evaluation.report import REPORT_NAMES
+from gcs.output.tables import format_table
 from gcs.station import PhaseResult
-from gcs.tables import format_table
 
 COLUMNS = (*REPORT_NAMES, "wall_s")
 

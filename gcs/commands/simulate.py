@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 
-from gcs.batch_simulator import simulate_conversion
 from gcs.commands.options import (
     add_formation_options,
     add_sim_options,
@@ -13,8 +12,9 @@ from gcs.commands.options import (
     sim_params,
 )
 from gcs.commands.plan import add_conversion_options
-from gcs.report import REPORT_NAMES, conversion_figures
-from gcs.tables import format_table
+from gcs.evaluation.batch_simulator import simulate_conversion
+from gcs.evaluation.report import REPORT_NAMES, conversion_figures
+from gcs.output.tables import format_table
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         rows = [[r.name] + [getattr(r, f) for f in REPORT_NAMES] for r in reports]
         print(format_table(["phase", *REPORT_NAMES], rows))
     if args.plot:
-        from gcs.plots import plot_runs
+        from gcs.output.plots import plot_runs
 
         plot_runs(start, runs, args.plot)
     return 0

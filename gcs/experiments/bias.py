@@ -12,13 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs import bounds, formations
+from gcs.evaluation import bounds
+from gcs.evaluation.report import SimParams
 from gcs.experiments.grid import Setting
 from gcs.experiments.output import Table, markdown_table, number, yes_no
 from gcs.experiments.running import Config, TrialRunner
 from gcs.experiments.sweep import fly
-from gcs.modes import Mode
-from gcs.report import SimParams
+from gcs.planning import formations
+from gcs.planning.modes import Mode
 from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 

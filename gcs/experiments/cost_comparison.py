@@ -11,17 +11,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs import formations
-from gcs.assignment import Arrangement, assign_center, assign_fixed, assign_leader, assign_random
-from gcs.batch_simulator import run_phase
+from gcs.evaluation.batch_simulator import run_phase
+from gcs.evaluation.report import REPORT_NAMES, PhaseReport, SimParams
 from gcs.experiments.output import Table, cost, markdown_table, number
 from gcs.experiments.running import Config, TrialRunner, trial_seeds
 from gcs.experiments.stats import spread
-from gcs.formations import Tree
-from gcs.modes import Mode
-from gcs.orders import on_the_wire
-from gcs.plan import Phase
-from gcs.report import REPORT_NAMES, PhaseReport, SimParams
+from gcs.planning import formations
+from gcs.planning.assignment import (
+    Arrangement,
+    assign_center,
+    assign_fixed,
+    assign_leader,
+    assign_random,
+)
+from gcs.planning.formations import Tree
+from gcs.planning.modes import Mode
+from gcs.planning.orders import on_the_wire
+from gcs.planning.plan import Phase
 from vehicle_sim import paper
 
 CASES = (("square", Mode.LEADER), ("circle", Mode.CENTER))

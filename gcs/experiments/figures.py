@@ -11,9 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from gcs.evaluation.report import REPORT_NAMES  # noqa: E402
 from gcs.experiments import bias, cost_comparison, illustration, sweep  # noqa: E402
-from gcs.plots import save  # noqa: E402
-from gcs.report import REPORT_NAMES  # noqa: E402
+from gcs.output.plots import save  # noqa: E402
 
 STRATEGY_STYLE = {"hungarian": ("C0", "o"), "fixed": ("C3", "s"), "random": ("C2", "^")}
 

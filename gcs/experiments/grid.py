@@ -24,9 +24,9 @@ from gcs.commands.options import (
     formation_and_start,
     sim_params,
 )
-from gcs.formations import Formation
-from gcs.modes import Mode
-from gcs.report import SimParams
+from gcs.evaluation.report import SimParams
+from gcs.planning.formations import Formation
+from gcs.planning.modes import Mode
 from protocol.errors import FormationError
 
 # Not variable: the trials draw their own starts and noise from (seed, trial); a center's value

@@ -6,13 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.batch_simulator import PhaseRun, simulate_scenario
+from gcs.evaluation.batch_simulator import PhaseRun, simulate_scenario
+from gcs.evaluation.report import REPORT_NAMES, SimParams
 from gcs.experiments.output import Table, cost, markdown_table, number, yes_no
 from gcs.experiments.running import Config, TrialRunner
-from gcs.formations import Tree
-from gcs.modes import PhaseKind
-from gcs.report import REPORT_NAMES, SimParams
-from gcs.scenario import PAPER, Step
+from gcs.planning.formations import Tree
+from gcs.planning.modes import PhaseKind
+from gcs.planning.scenario import PAPER, Step
 from vehicle_sim import paper
 
 # The paper's estimated / practical cost for each conversion of PAPER, in order.

@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs import bounds
-from gcs.batch_simulator import PhaseRun, simulate_conversion
+from gcs.evaluation import bounds
+from gcs.evaluation.batch_simulator import PhaseRun, simulate_conversion
+from gcs.evaluation.report import REPORT_NAMES, conversion_figures
 from gcs.experiments.grid import Axis, Grid, Point, Setting
 from gcs.experiments.output import Table, cost, markdown_table, number
 from gcs.experiments.running import Config, TrialRunner, trial_seeds
 from gcs.experiments.stats import spread
-from gcs.report import REPORT_NAMES, conversion_figures
 from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 

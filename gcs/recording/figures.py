@@ -7,7 +7,7 @@ from pathlib import Path
 from matplotlib import animation
 from matplotlib.collections import LineCollection
 
-from gcs.plots import plt, save
+from gcs.output.plots import plt, save
 from gcs.recording.reader import Recording, Scene
 from gcs.recording.summary import PhaseSpan
 from protocol.errors import FormationError

@@ -7,14 +7,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
+from gcs.evaluation.report import REPORT_NAMES
+from gcs.output.tables import format_table
 from gcs.recording.reader import Event, Recording
 from gcs.recording.wire import RawFrame, network_of_flags
-from gcs.report import REPORT_NAMES
-from gcs.tables import format_table
 from protocol.mavlink import dialect, is_vehicle_sysid, vehicle_id, vehicle_name
 
 REPORT_FIELDS = REPORT_NAMES
-"""gcs.report.PhaseReport's figures, shown when phase_finished events carry them."""
+"""gcs.evaluation.report.PhaseReport's figures, shown when phase_finished events carry them."""
 SYSTEM_KEYS = ("vehicle", "system", "sysid", "system_id")
 """Where vehicle_found and vehicle_lost events may put the vehicle's id (ours: "vehicle", the
 swarm-wide id; "sysid" in recordings made before it; the others: other tools')."""

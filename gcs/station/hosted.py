@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.report import SimParams
+from gcs.evaluation.report import SimParams
 from gcs.station.swarm import Tracked, VehicleKind
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, dialect
 from protocol.messages import position_target

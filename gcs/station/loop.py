@@ -23,13 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs import formations
-from gcs.formations import Formation
-from gcs.neighbours import neighbours, sensing_radius
-from gcs.orders import Orders, goals, orders_for
-from gcs.plan import Phase, approached
-from gcs.report import PhaseReport, PhaseTally, SimParams
-from gcs.scenario import Scenario, Step, phases_of
+from gcs.evaluation.neighbours import neighbours, sensing_radius
+from gcs.evaluation.report import PhaseReport, PhaseTally, SimParams
+from gcs.planning import formations
+from gcs.planning.formations import Formation
+from gcs.planning.orders import Orders, goals, orders_for
+from gcs.planning.plan import Phase, approached
+from gcs.planning.scenario import Scenario, Step, phases_of
 from gcs.station.hosted import Host, HostedMessage
 from gcs.station.membership import (
     ADMIT_AFTER_S,

@@ -8,11 +8,11 @@ from enum import StrEnum
 
 import numpy as np
 
-from gcs import formations
-from gcs.modes import PhaseKind
-from gcs.orders import Orders, on_the_wire
-from gcs.plan import Phase
-from gcs.scenario import Scenario
+from gcs.planning import formations
+from gcs.planning.modes import PhaseKind
+from gcs.planning.orders import Orders, on_the_wire
+from gcs.planning.plan import Phase
+from gcs.planning.scenario import Scenario
 from protocol.errors import FormationError
 
 ADMIT_AFTER_S = 3.0

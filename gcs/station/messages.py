@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from gcs.modes import PhaseKind
-from gcs.orders import Orders
-from gcs.plan import Phase
+from gcs.planning.modes import PhaseKind
+from gcs.planning.orders import Orders
+from gcs.planning.plan import Phase
 from gcs.station.swarm import Tracked
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, StateFlag, dialect, network_of
 from protocol.messages import position_target

@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs.formations import Formation
-from gcs.orders import Orders, goals
-from gcs.plan import Phase
+from gcs.planning.formations import Formation
+from gcs.planning.orders import Orders, goals
+from gcs.planning.plan import Phase
 from gcs.station.hosted import Host
 from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
 from gcs.station.observer import EventKind

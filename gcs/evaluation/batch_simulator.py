@@ -13,13 +13,13 @@ from statistics import NormalDist
 
 import numpy as np
 
-from gcs.formations import Formation, Tree
-from gcs.modes import Mode
-from gcs.neighbours import neighbours, sensing_radius
-from gcs.orders import Orders, goals, on_the_wire, orders_for
-from gcs.plan import Phase, approached
-from gcs.report import PhaseReport, PhaseTally, SimParams
-from gcs.scenario import Scenario, Step, phases_of
+from gcs.evaluation.neighbours import neighbours, sensing_radius
+from gcs.evaluation.report import PhaseReport, PhaseTally, SimParams
+from gcs.planning.formations import Formation, Tree
+from gcs.planning.modes import Mode
+from gcs.planning.orders import Orders, goals, on_the_wire, orders_for
+from gcs.planning.plan import Phase, approached
+from gcs.planning.scenario import Scenario, Step, phases_of
 from vehicle_sim import noise
 from vehicle_sim.follower_rule import Neighbours, forgotten, holds, slot_moves
 from vehicle_sim.params import RuleParams

@@ -100,7 +100,7 @@ class PhaseTally:
     def observe(
         self, positions: np.ndarray, index: np.ndarray, present: np.ndarray, collision: float
     ) -> None:
-        """One slot's positions, with each robot's neighbours (as `gcs.neighbours`)."""
+        """One slot's positions, with each robot's neighbours (as `gcs.evaluation.neighbours`)."""
         offsets = positions[index] - positions[:, None, :]
         smallest, pairs = close_pairs(offsets, index, present, collision)
         self.min_separation = min(self.min_separation, smallest)

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs import formations
-from gcs.modes import MODES, Mode, PhaseKind
-from gcs.plan import Phase, form_phase, plan_conversion
+from gcs.planning import formations
+from gcs.planning.modes import MODES, Mode, PhaseKind
+from gcs.planning.plan import Phase, form_phase, plan_conversion
 from protocol.errors import FormationError
 from vehicle_sim import paper
 
@@ -47,9 +47,9 @@ class Scenario:
 def phases_of(
     step: Step, formation: formations.Formation, reported: Callable[[], np.ndarray]
 ) -> Iterator[Phase]:
-    """The phases of one conversion, as `gcs.batch_simulator.simulate_conversion` flies them: the
-    plan from the reported positions, an approach phase as planned, every forming phase planned
-    again from the positions reported when it starts."""
+    """The phases of one conversion, as `gcs.evaluation.batch_simulator.simulate_conversion`
+    flies them: the plan from the reported positions, an approach phase as planned, every forming
+    phase planned again from the positions reported when it starts."""
     center = None if step.center is None else np.array(step.center)
     plan = plan_conversion(
         reported(), formation, step.mode, center, step.leader, step.d0, step.tree

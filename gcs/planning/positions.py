@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.pointfile import read_points
+from gcs.planning.pointfile import read_points
 from protocol.errors import FormationError
 
 

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gcs.plan import Plan  # noqa: E402
+from gcs.planning.plan import Plan  # noqa: E402
 
 
 def save(figure, path: str | Path) -> None:

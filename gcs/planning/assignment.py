@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from gcs.formations import Formation
-from gcs.modes import Mode
+from gcs.planning.formations import Formation
+from gcs.planning.modes import Mode
 from protocol.errors import FormationError
 
 

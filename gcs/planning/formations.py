@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from gcs.pointfile import read_points
+from gcs.planning.pointfile import read_points
 from protocol.errors import FormationError
 from vehicle_sim.params import RuleParams
 
@@ -212,7 +212,7 @@ def from_points(name: str, points: object, leading_slot: int = 0) -> Formation:
 
 
 def load(path: str | Path) -> Formation:
-    """Slots from a JSON or CSV file (see `gcs.pointfile.read_points`), re-centred."""
+    """Slots from a JSON or CSV file (see `gcs.planning.pointfile.read_points`), re-centred."""
     points, leading = read_points(path)
     return from_points(Path(path).name, points, leading or 0)
 

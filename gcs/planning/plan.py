@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.assignment import Arrangement, assign_center, assign_leader, check_positions
-from gcs.formations import Formation, Tree, check_tree
-from gcs.modes import MODES, Mode, PhaseKind
+from gcs.planning.assignment import Arrangement, assign_center, assign_leader, check_positions
+from gcs.planning.formations import Formation, Tree, check_tree
+from gcs.planning.modes import MODES, Mode, PhaseKind
 from protocol.errors import FormationError
 
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.formations import Formation, reference_tree
-from gcs.modes import PhaseKind
-from gcs.plan import Phase
+from gcs.planning.formations import Formation, reference_tree
+from gcs.planning.modes import PhaseKind
+from gcs.planning.plan import Phase
 
 
 def on_the_wire(values) -> np.ndarray:
