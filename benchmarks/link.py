@@ -17,10 +17,10 @@ byte code as an installed package does: compiling the generated dialect costs te
 peak.
 
 Last, the largest N as stock autopilots (`formation vehicle --plain`, PX4, a process each),
-whose follower rule the GCS hosts (`gcs.station.hosted`), with the station in this process: the
-same conversions, and the GCS's CPU per hosted vehicle against its CPU per own-rule vehicle (one
-process each, the same run), hence how many hosted vehicles one GCS core carries at that slot
-rate.
+whose follower rule the GCS hosts (`gcs.station.pilots.hosted`), with the station in this
+process: the same conversions, and the GCS's CPU per hosted vehicle against its CPU per own-rule
+vehicle (one process each, the same run), hence how many hosted vehicles one GCS core carries at
+that slot rate.
 
 Goals: under 60 MB resident per vehicle process (its peak, VmHWM); spread, under 10 MB and
 under a third of the baseline's CPU per vehicle.

@@ -10,7 +10,7 @@ import importlib
 import re
 import sys
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 COMMANDS = {
     "plan": "gcs.commands.plan",
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args) or 0
-    except FormationError as exc:
+    except InputError as exc:
         print(f"formation {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

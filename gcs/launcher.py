@@ -28,13 +28,14 @@ from itertools import pairwise
 
 from gcs.planning.scenario import Scenario
 from gcs.station import PhaseResult, Station, StationConfig
-from gcs.station.observer import EventKind, Observer
-from protocol.errors import FormationError
+from gcs.station.events import VehicleExited
+from gcs.station.observer import Observer
+from protocol.errors import InputError
 from protocol.impair import Impairment
 from protocol.link import receive_buffer_for
 from protocol.mavlink import DEFAULT_TELEMETRY_RATE, MAX_NETWORKS, is_vehicle_sysid, vehicle_id
 from protocol.networks import Networks, check_room, networks_for
-from vehicle_sim.options import rule_arguments, swarm_frame_rate
+from vehicle_sim.options import SwarmOptions, swarm_frame_rate
 from vehicle_sim.paper import random_start, start_side_for
 
 STOP_TIMEOUT_S = 5.0
@@ -70,11 +71,26 @@ class LaunchConfig:
 
     def __post_init__(self) -> None:
         if not 1 <= self.network_count <= MAX_NETWORKS:
-            raise FormationError(f"--networks must be 1 to {MAX_NETWORKS}, got {self.networks}")
+            raise InputError(f"--networks must be 1 to {MAX_NETWORKS}, got {self.networks}")
         check_room(self.station.vehicles, self.network_count)
         for _, count in self.network_shares:
-            spread(count, self.per_process)  # FormationError if it cannot
+            spread(count, self.per_process)  # InputError if it cannot
         self._check_plain()
+
+    @property
+    def swarm(self) -> SwarmOptions:
+        """What the station and every vehicle it starts agree on."""
+        station = self.station
+        return SwarmOptions(
+            size=station.vehicles,
+            seed=self.seed,
+            rule=station.sim.rule,
+            lockstep=station.lockstep,
+            slot_rate=station.slot_rate,
+            origin=station.origin,
+            signing_key=self.signing_key,
+            impairment=self.impairment,
+        )
 
     @property
     def network_count(self) -> int:
@@ -91,15 +107,13 @@ class LaunchConfig:
     def _check_plain(self) -> None:
         n = self.station.vehicles
         if not 0 <= self.plain <= n:
-            raise FormationError(
-                f"--plain must be between 0 and the {n} vehicles, got {self.plain}"
-            )
+            raise InputError(f"--plain must be between 0 and the {n} vehicles, got {self.plain}")
         if not self.plain and (self.autopilot, self.max_speed) != (None, None):
-            raise FormationError("--autopilot and --max-speed are for plain vehicles (--plain K)")
+            raise InputError("--autopilot and --max-speed are for plain vehicles (--plain K)")
         if self.max_speed is not None and not (
             math.isfinite(self.max_speed) and self.max_speed > 0
         ):
-            raise FormationError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
+            raise InputError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
 
     def first_plain(self, network: int = 0) -> int:
         """The system id of the first plain vehicle of a network (past its last one when it has
@@ -119,12 +133,12 @@ class LaunchConfig:
 def spread(n: int, per_process: int | None = None, cpus: int | None = None) -> list[range]:
     """The system ids 1..n in groups of sizes that differ by one at most, a vehicle process
     each: by default a process per core (cpus, default os.cpu_count()) but at most
-    MAX_PER_PROCESS vehicles in each, else at most per_process in each. FormationError for ids
+    MAX_PER_PROCESS vehicles in each, else at most per_process in each. InputError for ids
     past 250 or per_process < 1."""
     if not is_vehicle_sysid(n):
-        raise FormationError(f"{n} vehicles: one MAVLink network holds 1 to 250 (system ids)")
+        raise InputError(f"{n} vehicles: one MAVLink network holds 1 to 250 (system ids)")
     if per_process is not None and per_process < 1:
-        raise FormationError(f"--per-process must be at least 1, got {per_process}")
+        raise InputError(f"--per-process must be at least 1, got {per_process}")
     if per_process is None:
         processes = max(min(n, cpus or os.cpu_count() or 1), math.ceil(n / MAX_PER_PROCESS))
     else:
@@ -151,32 +165,24 @@ def vehicles_command(
 ) -> list:
     """The command line of the vehicle process of `sysids` in `network`, which start at
     `starts` and talk to the station on 127.0.0.1:port."""
-    station, origin = config.station, config.station.origin
+    swarm = config.swarm
     command = [
         sys.executable, "-m", "gcs.cli", "vehicles",
         f"--count={len(sysids)}",
         f"--first-sysid={sysids[0]}",
-        f"--vehicles={station.vehicles}",
         f"--network={network}",
         f"--connect=udpout:127.0.0.1:{port}",
         *[f"--start={float(x)!r},{float(y)!r}" for x, y in starts],
-        f"--seed={config.seed}",
-        f"--slot-rate={station.slot_rate!r}",
         f"--telemetry-rate={config.telemetry_rate!r}",
-        f"--origin={origin.latitude!r},{origin.longitude!r},{origin.altitude!r}",
-        *rule_arguments(station.sim.rule),
+        *swarm.vehicle_arguments(),
     ]  # fmt: skip
     if sysids[0] >= config.first_plain(network):
         speed = config.max_speed
         if speed is None:
-            speed = station.sim.rule.u_max * station.slot_rate
+            speed = swarm.rule.u_max * swarm.slot_rate
         command += ["--plain", f"--max-speed={speed!r}"]
         if config.autopilot is not None:
             command.append(f"--autopilot={config.autopilot}")
-    if station.lockstep:
-        command.append("--lockstep")
-    if config.signing_key is not None:
-        command.append(f"--signing-key={config.signing_key.hex()}")
     return command
 
 
@@ -254,24 +260,22 @@ class Children:
 
 def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list[PhaseResult]:
     """Start the vehicles, fly the scenario, stop the vehicles; StationError when the station
-    cannot go on, LinkError when it cannot listen, FormationError when the vehicles cannot be
+    cannot go on, LinkError when it cannot listen, InputError when the vehicles cannot be
     spread (`spread`)."""
-    n, shares = config.station.vehicles, config.network_shares
+    swarm, shares = config.swarm, config.network_shares
     largest = max(count for _, count in shares)
-    frames_per_s = swarm_frame_rate(largest, config.station.slot_rate, config.telemetry_rate)
+    frames_per_s = swarm_frame_rate(largest, swarm.slot_rate, config.telemetry_rate)
     networks = Networks.open(
         ["udpin:127.0.0.1:0"] * len(shares),
-        signing_key=config.signing_key,
-        impairment=config.impairment,
+        signing_key=swarm.signing_key,
+        impairment=swarm.impairment,
         receive_buffer=receive_buffer_for(frames_per_s),
     )
 
     def exited(vehicle: int, status: int) -> None:
-        observer.event(
-            time.time(), EventKind.VEHICLE_EXITED, {"vehicle": vehicle, "status": status}
-        )
+        VehicleExited(vehicle, status).tell(observer, time.time())
 
-    starts = random_start(n, config.seed, side=start_side_for(n))
+    starts = random_start(swarm.size, swarm.seed, side=start_side_for(swarm.size))
     with contextlib.closing(networks), Children(exited) as children:
         for network, sysids in config.groups():
             first = shares[network][0] + sysids[0] - 1

@@ -1,8 +1,13 @@
 """The project's exceptions: bad input from a user, and what a link cannot do."""
 
 
-class FormationError(ValueError):
-    """Bad input: the message names the problem; the CLI prints it and exits 2."""
+class InputError(ValueError):
+    """Bad input (an option, a file, a formation): the message names the problem; the CLI prints
+    it and exits 2."""
+
+
+FormationError = InputError
+"""The old name of InputError, for code that still imports it."""
 
 
 class LinkError(Exception):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 EARTH_RADIUS_M = 6_371_000.0
 """PX4's CONSTANTS_RADIUS_OF_EARTH."""
@@ -44,13 +44,13 @@ class Origin:
     def __post_init__(self) -> None:
         values = (self.latitude, self.longitude, self.altitude)
         if not all(math.isfinite(v) for v in values):
-            raise FormationError(f"origin must be finite, got {values}")
+            raise InputError(f"origin must be finite, got {values}")
         if not -90.0 <= self.latitude <= 90.0:
-            raise FormationError(f"origin latitude must be in [-90, 90], got {self.latitude}")
+            raise InputError(f"origin latitude must be in [-90, 90], got {self.latitude}")
         if not -180.0 <= self.longitude <= 180.0:
-            raise FormationError(f"origin longitude must be in [-180, 180], got {self.longitude}")
+            raise InputError(f"origin longitude must be in [-180, 180], got {self.longitude}")
         if not abs(self.altitude) <= MAX_ALTITUDE_M:
-            raise FormationError(f"origin altitude must be within 2000 km, got {self.altitude}")
+            raise InputError(f"origin altitude must be within 2000 km, got {self.altitude}")
 
 
 DEFAULT_ORIGIN = Origin(47.397742, 8.545594, 488.0)
@@ -58,13 +58,13 @@ DEFAULT_ORIGIN = Origin(47.397742, 8.545594, 488.0)
 
 
 def parse_origin(text: str) -> Origin:
-    """An "LAT,LON[,ALT]" value as an Origin (FormationError naming the problem)."""
+    """An "LAT,LON[,ALT]" value as an Origin (InputError naming the problem)."""
     try:
         values = [float(part) for part in text.split(",")]
     except ValueError:
-        raise FormationError(f"expected LAT,LON[,ALT], got {text!r}") from None
+        raise InputError(f"expected LAT,LON[,ALT], got {text!r}") from None
     if len(values) not in (2, 3):
-        raise FormationError(f"expected LAT,LON[,ALT], got {text!r}")
+        raise InputError(f"expected LAT,LON[,ALT], got {text!r}")
     return Origin(*values)
 
 

@@ -18,7 +18,7 @@ import random
 from dataclasses import dataclass
 from typing import Generic, Literal, TypeVar
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 Way = Literal["out", "in"]
 Item = TypeVar("Item")
@@ -39,10 +39,10 @@ class Impairment:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.loss < 1.0:  # also refuses NaN
-            raise FormationError(f"loss must be in [0, 1), got {self.loss!r}")
+            raise InputError(f"loss must be in [0, 1), got {self.loss!r}")
         for key, value in (("delay", self.delay_s), ("jitter", self.jitter_s)):
             if not (math.isfinite(value) and value >= 0.0):
-                raise FormationError(f"{key} must be finite and >= 0 seconds, got {value!r}")
+                raise InputError(f"{key} must be finite and >= 0 seconds, got {value!r}")
 
     def __str__(self) -> str:
         """The option text parse_impairment reads back to this impairment."""
@@ -52,16 +52,16 @@ class Impairment:
 
 def parse_impairment(text: str) -> Impairment:
     """An impairment from "loss=P,delay=S,jitter=S,seed=K" (any subset of the keys, in any
-    order; the others keep their defaults); FormationError naming what is wrong."""
+    order; the others keep their defaults); InputError naming what is wrong."""
     values: dict[str, float | int] = {}
     for item in text.split(","):
         key, equals, value = (part.strip() for part in item.partition("="))
         if not equals:
-            raise FormationError(f"expected KEY=VALUE items ({', '.join(_KEYS)}), got {item!r}")
+            raise InputError(f"expected KEY=VALUE items ({', '.join(_KEYS)}), got {item!r}")
         if key not in _KEYS:
-            raise FormationError(f"unknown key {key!r} (expected {', '.join(_KEYS)})")
+            raise InputError(f"unknown key {key!r} (expected {', '.join(_KEYS)})")
         if key in values:
-            raise FormationError(f"{key} is given twice")
+            raise InputError(f"{key} is given twice")
         values[key] = _number(key, value)
     seed = values.pop("seed", 0)
     return Impairment(**{_FLOAT_KEYS[k]: v for k, v in values.items()}, seed=int(seed))
@@ -72,7 +72,7 @@ def _number(key: str, value: str) -> float | int:
         return int(value) if key == "seed" else float(value)
     except ValueError:
         kind = "an integer" if key == "seed" else "a number"
-        raise FormationError(f"{key} must be {kind}, got {value!r}") from None
+        raise InputError(f"{key} must be {kind}, got {value!r}") from None
 
 
 class Channel(Generic[Item]):

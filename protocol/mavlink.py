@@ -8,6 +8,7 @@ classes, e.g. ``dialect.MAVLink_formation_tick_message(slot=7, phase=1)``.
 import os
 import sys
 from enum import IntFlag
+from typing import NewType
 
 os.environ["MAVLINK20"] = "1"
 
@@ -51,18 +52,22 @@ def is_vehicle_sysid(sysid: int) -> bool:
     return sysid in VEHICLE_SYSIDS
 
 
-def vehicle_id(network: int, sysid: int) -> int:
+VehicleId = NewType("VehicleId", int)
+"""A system's swarm-wide id (`vehicle_id`), not to be mixed with a robot's index in a plan."""
+
+
+def vehicle_id(network: int, sysid: int) -> VehicleId:
     """A system's swarm-wide id, (network, system id) as one number: 256 × network + system id,
     so in the first network (the only one of a swarm of up to 250) it is the system id."""
-    return network << 8 | sysid
+    return VehicleId(network << 8 | sysid)
 
 
-def network_of(vehicle: int) -> tuple[int, int]:
+def network_of(vehicle: VehicleId) -> tuple[int, int]:
     """The (network, system id) of a swarm-wide id."""
     return vehicle >> 8, vehicle & 0xFF
 
 
-def vehicle_name(vehicle: int) -> str:
+def vehicle_name(vehicle: VehicleId) -> str:
     """A swarm-wide id as people read it: the system id, "NETWORK:SYSID" beyond the first."""
     network, sysid = network_of(vehicle)
     return f"{network}:{sysid}" if network else str(sysid)

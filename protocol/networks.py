@@ -13,9 +13,9 @@ from collections.abc import Callable, Collection, Iterable, Sequence
 from contextlib import ExitStack
 from functools import partial
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.impair import Impairment
-from protocol.link import RECV_BUFFER_BYTES, Link, LinkStats, Received
+from protocol.link import RECV_BUFFER_BYTES, Everyone, Link, LinkStats, Received
 from protocol.mavlink import (
     GCS_COMPID,
     GCS_SYSID,
@@ -58,9 +58,7 @@ class Networks:
         """A ground station's links, network K listening on addresses[K] (each signs as link id
         K); LinkError if one cannot be opened (those opened are closed)."""
         if not 1 <= len(addresses) <= MAX_NETWORKS:
-            raise FormationError(
-                f"give 1 to {MAX_NETWORKS} --listen addresses, got {len(addresses)}"
-            )
+            raise InputError(f"give 1 to {MAX_NETWORKS} --listen addresses, got {len(addresses)}")
         with ExitStack() as opened:
             links = [
                 opened.enter_context(
@@ -102,13 +100,13 @@ class Networks:
     def send(self, msg: MAVLinkMessage, vehicle: int) -> bytes:
         """Send msg (whose target is the vehicle's system id) to one vehicle by swarm-wide id."""
         network, sysid = network_of(vehicle)
-        return self.links[network].send(msg, sysid=sysid)
+        return self.links[network].send(msg, to=sysid)
 
     def broadcast(self, msg: MAVLinkMessage, *, exclude: Collection[int] = ()) -> None:
-        """`Link.broadcast` on every network, to every known system not in exclude (ids)."""
+        """msg to every known system of every network but those in exclude (ids)."""
         left_out = _by_network(exclude)
         for link in self.links:
-            link.broadcast(msg, exclude=left_out.get(link.network, ()))
+            link.send(msg, to=Everyone(exclude=left_out.get(link.network, ())))
 
     def forward(
         self, msg: MAVLinkMessage, *, network: int, vehicles: Iterable[int], hold: bool = False
@@ -119,7 +117,7 @@ class Networks:
         sent = 0
         for target, sysids in _by_network(vehicles).items():
             link = self.links[target]
-            sent += link.forward(msg, sysids=sysids, foreign=target != network, hold=hold)
+            sent += link.forward(msg, to=sysids, foreign=target != network, hold=hold)
         return sent
 
     def flush(self) -> None:
@@ -155,10 +153,10 @@ def networks_for(vehicles: int) -> int:
 
 
 def check_room(vehicles: int, networks: int) -> None:
-    """FormationError if these networks cannot hold this many vehicles."""
+    """InputError if these networks cannot hold this many vehicles."""
     room = networks * len(VEHICLE_SYSIDS)
     if vehicles > room:
-        raise FormationError(
+        raise InputError(
             f"{vehicles} vehicles: {networks} network(s) hold at most {room} "
             f"({len(VEHICLE_SYSIDS)} system ids each)"
         )

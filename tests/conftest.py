@@ -1,5 +1,6 @@
-"""Fixtures shared by the tests. Tests that start child processes are marked `process`:
-`pytest -m "not process"` runs the in-process tests alone."""
+"""Fixtures shared by the tests. Tests that start child processes are marked `process` (a test
+that starts one unmarked fails: child_guard): `pytest -m "not process"` runs the in-process
+tests alone."""
 
 from __future__ import annotations
 
@@ -7,12 +8,32 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
+import child_guard
 import pytest
 from harness import CLI, Child
 
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID
 from vehicle_sim.process import open_link, serve, vehicle_of
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.pluginmanager.register(child_guard, "child_guard")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (`--dist loadgroup`), the tests that fly the ground station and
+    vehicles as processes (those that use `spawn`, and those marked `flies`) run one at a time,
+    all on one worker: they fly in real time, and two at once would share the cores. Every
+    other test goes with its module (module-scoped fixtures are made once), unless it names its
+    own group (children that fly nothing, such as Dask's, run beside the flights)."""
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        if item.get_closest_marker("xdist_group"):
+            continue
+        flies = "spawn" in getattr(item, "fixturenames", ()) or item.get_closest_marker("flies")
+        item.add_marker(pytest.mark.xdist_group("flies" if flies else item.path.name))
 
 
 @pytest.fixture(name="spawn")

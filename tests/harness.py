@@ -4,6 +4,8 @@ The fixtures built on them are in conftest.py."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import signal
 import socket
@@ -12,13 +14,29 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from typing import TypeVar
 
+from gcs.cli import main
 from protocol.link import Link, Received
 from protocol.mavlink import MAVLinkMessage, dialect
 
 CLI = [sys.executable, "-m", "gcs.cli"]
 TIMEOUT_S = 60.0
 """Generous: starting Python processes on two loaded cores is slow."""
+
+T = TypeVar("T")
+
+
+def formation(*args: object) -> subprocess.CompletedProcess:
+    """`formation ARGS` in this process (the same main, without a child's start-up time): its
+    status, standard output and standard error."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main([str(a) for a in args])
+        except SystemExit as exit_:  # argparse's errors
+            status = exit_.code
+    return subprocess.CompletedProcess(list(args), status, out.getvalue(), err.getvalue())
 
 
 def free_port() -> int:
@@ -136,6 +154,15 @@ def gcs_port(gcs: Child) -> int:
 
 def vehicle_args(sysid: int, port: int, *extra: str) -> list[str]:
     return ["vehicle", f"--sysid={sysid}", f"--connect=udpout:127.0.0.1:{port}", *extra]
+
+
+def until(value: Callable[[], T | None], timeout: float = TIMEOUT_S, every: float = 0.05) -> T:
+    """value() once it is not None (polled every `every` s); AssertionError on timeout."""
+    deadline = time.monotonic() + timeout
+    while (got := value()) is None:
+        assert time.monotonic() < deadline, f"timed out waiting for {value.__name__}"
+        time.sleep(every)
+    return got
 
 
 def receive(link: Link, done: Callable[[list[Received]], bool], timeout: float = TIMEOUT_S):

@@ -19,7 +19,7 @@ import sys
 import time
 
 from gcs.recording.recorder import Recorder, finish_on_signals
-from protocol.link import Link
+from protocol.link import EVERYONE, Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
 
@@ -75,7 +75,7 @@ class Swarm:
         self.recorder.event(now, "plan", plan)
         self.recorder.event(now, "phase_started", {"name": name, "phase": phase})
         for s, (x, y) in self.goals.items():
-            self.hub.send(dialect.MAVLink_formation_follow_message(s, 1, phase, 0, x, y), sysid=s)
+            self.hub.send(dialect.MAVLink_formation_follow_message(s, 1, phase, 0, x, y), to=s)
 
     def slot(self, k: int, phase: int) -> float:
         for s, v in self.vehicles.items():
@@ -91,7 +91,7 @@ class Swarm:
             self.recorder.event(now, "refused", {"reason": "malformed", "count": 1})
         if k % PHASE_SLOTS == 0:
             self.start_phase(now, phase, k)
-        self.hub.broadcast(dialect.MAVLink_formation_tick_message(k, phase))
+        self.hub.send(dialect.MAVLink_formation_tick_message(k, phase), to=EVERYONE)
         for s, v in self.vehicles.items():
             v.poll(0.0)
             (x, y), (gx, gy) = self.positions[s], self.goals[s]

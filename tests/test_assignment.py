@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from gcs.planning import formations
 from gcs.planning.assignment import assign_center, assign_fixed, assign_leader, assign_random
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim import paper
 
 AREA = paper.AREA
@@ -179,18 +179,18 @@ def test_baselines_are_permutations_and_seeded():
 )
 def test_bad_positions_are_refused(positions, message):
     formation = formations.circle(5, AREA)
-    with pytest.raises(FormationError, match=message):
+    with pytest.raises(InputError, match=message):
         assign_center(positions, formation)
-    with pytest.raises(FormationError, match=message):
+    with pytest.raises(InputError, match=message):
         assign_leader(positions, formation)
 
 
 def test_bad_leader_and_center_are_refused():
     formation = formations.circle(5, AREA)
     positions = np.random.default_rng(0).uniform(0, 300, (5, 2))
-    with pytest.raises(FormationError, match="leader must be"):
+    with pytest.raises(InputError, match="leader must be"):
         assign_leader(positions, formation, leader=5)
-    with pytest.raises(FormationError, match="center must be"):
+    with pytest.raises(InputError, match="center must be"):
         assign_center(positions, formation, center=(np.nan, 0.0))
-    with pytest.raises(FormationError, match="mode must be"):
+    with pytest.raises(InputError, match="mode must be"):
         assign_fixed(positions, formation, mode="sideways")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from harness import from_system, of_type, receive, vehicle_args
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, to_geodetic
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
@@ -427,7 +427,7 @@ def test_ardupilot_refuses_a_mode_it_does_not_have_as_failed():
     ],
 )
 def test_a_configuration_it_cannot_fly_is_refused(config, problem):
-    with pytest.raises(FormationError, match=problem.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(InputError, match=problem.replace("(", r"\(").replace(")", r"\)")):
         PlainConfig(**({"sysid": 3, "start": START} | config))
 
 
@@ -466,17 +466,17 @@ def test_a_plain_vehicle_process_arms_switches_to_offboard_flies_and_holds(spawn
     )
 
     def acked(cmd: int, *params: float) -> int:
-        hub.send(command(cmd, *params), sysid=3)
+        hub.send(command(cmd, *params), to=3)
         return of_type(receive(hub, lambda g: of_type(g, "COMMAND_ACK")), "COMMAND_ACK")[0].result
 
     assert acked(ARM, 1.0) == ACCEPTED
     assert acked(SET_MODE, CUSTOM, 6, 0) == REJECTED  # no setpoint stream yet
-    hub.send(dialect.MAVLink_formation_follow_message(3, VEHICLE_COMPID, 1, 0, 0.0, 0.0), sysid=3)
-    hub.send(setpoint(*GOAL), sysid=3)  # the stream starts
+    hub.send(dialect.MAVLink_formation_follow_message(3, VEHICLE_COMPID, 1, 0, 0.0, 0.0), to=3)
+    hub.send(setpoint(*GOAL), to=3)  # the stream starts
     assert acked(SET_MODE, CUSTOM, 6, 0) == ACCEPTED
 
     def there(got) -> bool:
-        hub.send(setpoint(*GOAL), sysid=3)
+        hub.send(setpoint(*GOAL), to=3)
         local = of_type(got[-10:], "LOCAL_POSITION_NED")
         return bool(local) and (local[-1].x, local[-1].y) == pytest.approx(GOAL, abs=1e-3)
 

@@ -11,7 +11,7 @@ from gcs.planning import formations
 from gcs.planning.modes import PhaseKind
 from gcs.planning.plan import Phase
 from gcs.planning.scenario import PAPER
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim import paper
 from vehicle_sim.params import RuleParams
 
@@ -126,9 +126,9 @@ def test_a_slot_limit_ends_an_unreached_phase():
 
 
 def test_nonsense_simulator_parameters_are_refused():
-    with pytest.raises(FormationError, match="collision distance"):
+    with pytest.raises(InputError, match="collision distance"):
         SimParams(collision_distance=-1.0)
-    with pytest.raises(FormationError, match="max_slots"):
+    with pytest.raises(InputError, match="max_slots"):
         SimParams(max_slots=0)
 
 
@@ -141,6 +141,7 @@ def simulate_cli(*args):
     )
 
 
+@pytest.mark.process
 def test_simulate_cli_json_and_plot(tmp_path):
     png = tmp_path / "run.png"
     result = simulate_cli("--formation", "square", "--mode", "leader", "--json", "--plot", str(png))
@@ -160,6 +161,7 @@ def test_simulate_cli_json_and_plot(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.process
 def test_simulate_cli_loses_states_when_asked():
     runs = [
         simulate_cli("--mode", "leader", "--json", *loss) for loss in ([], ["--state-loss", "0.3"])
@@ -169,12 +171,14 @@ def test_simulate_cli_loses_states_when_asked():
     assert lossy["practical_cost"] != fresh["practical_cost"]
 
 
+@pytest.mark.process
 def test_simulate_cli_table_and_far_center():
     result = simulate_cli("--formation", "circle", "--center", "-600,0", "--vehicles", "8")
     assert result.returncode == 0, result.stderr
     assert "approach" in result.stdout and "circle (center)" in result.stdout
 
 
+@pytest.mark.process
 @pytest.mark.parametrize(
     ("args", "message"),
     [

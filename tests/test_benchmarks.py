@@ -1,4 +1,5 @@
-"""Every benchmark script runs at --quick settings and prints its table (not its numbers)."""
+"""Every benchmark script runs at --quick settings, as a child process, and prints its table (not
+its numbers)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,11 @@ ROOT = Path(__file__).parents[1]
 TIMEOUT_S = 120.0
 """Generous: the scripts start Python processes on two loaded cores."""
 
+pytestmark = pytest.mark.process
+
 COLUMNS = {
     "assignment": ["n", "leader ours (s)", "leader paper (s)", "center (s)"],
+    "bounds": ["function", "per point (ms)", "x theorem1"],
     "density": ["n", "case", "phase", "reached", "slots by seed", "collisions"],
     "faults": ["fault", "n", "reached", "collisions", "min sep (m)", "detect (s)", "re-plan (s)"],
     "leader_tree": ["n", "case", "tree depth", "reached", "slots by seed", "collisions"],
@@ -42,13 +46,14 @@ def table(output: str) -> tuple[list[str], list[str]]:
     "name",
     [
         "assignment",
+        "bounds",
         "density",
-        pytest.param("faults", marks=pytest.mark.process),
+        pytest.param("faults", marks=pytest.mark.flies),
         "leader_tree",
-        pytest.param("link", marks=pytest.mark.process),
+        pytest.param("link", marks=pytest.mark.flies),
         "recording",
         "safety",
-        pytest.param("scale", marks=pytest.mark.process),
+        pytest.param("scale", marks=pytest.mark.flies),
         "simulator",
         "state_loss",
     ],

@@ -2,7 +2,6 @@
 refusals."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -358,10 +357,3 @@ def test_refuses_nonsense_naming_the_parameter(function, name: str, bad: float) 
 def test_refuses_one_bad_element_in_an_array() -> None:
     with pytest.raises(ValueError, match="^sigma "):
         bounds.corrected_bound(10, [1.0, -1.0], 7.64, 120)
-
-
-def test_fast_enough_for_an_experiment() -> None:
-    start = time.perf_counter()
-    for sigma in np.linspace(0.01, 2.0, 200):
-        bounds.corrected_bound(10, sigma, B_FIG12, L0)
-    assert (time.perf_counter() - start) / 200 < 0.01

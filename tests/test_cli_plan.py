@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.process  # every test runs formation as a child
+
 
 def formation(*args):
     return subprocess.run(

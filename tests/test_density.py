@@ -20,7 +20,7 @@ from gcs.evaluation.report import SimParams
 from gcs.launcher import LaunchConfig, vehicles_command
 from gcs.planning.scenario import PAPER, paper_scenario
 from gcs.station import StationConfig
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_buffer_for
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from vehicle_sim import paper
@@ -53,6 +53,7 @@ def test_every_length_of_the_scene_grows_with_the_square_root_of_n(n):
     assert (low, high) == (pytest.approx((-400 * k,) * 2), pytest.approx((700 * k,) * 2))
 
 
+@pytest.mark.process
 def test_plan_with_more_vehicles_spreads_the_start_and_sizes_the_formation():
     done = formation("plan", "--vehicles", "60", "--formation", "circle", "--json")
     assert done.returncode == 0, done.stderr
@@ -63,6 +64,7 @@ def test_plan_with_more_vehicles_spreads_the_start_and_sizes_the_formation():
     assert radius == pytest.approx(np.sqrt(paper.area_for(60) / np.pi))
 
 
+@pytest.mark.process
 def test_an_area_given_is_flown_whatever_the_count():
     done = formation("plan", "--vehicles", "60", "--area=28800", "--json")
     assert done.returncode == 0, done.stderr
@@ -71,6 +73,7 @@ def test_an_area_given_is_flown_whatever_the_count():
     assert np.ptp(slots[:, 0]) == pytest.approx(np.sqrt(28800.0), rel=1e-6)
 
 
+@pytest.mark.process
 def test_a_thousand_vehicles_are_placed_at_the_papers_density():
     """Before: "cannot place 1000 vehicles 10.0 m apart in a 300.0 x 300.0 area"."""
     done = formation("plan", "--vehicles", "1000", "--formation", "triangle", "--json")
@@ -108,7 +111,7 @@ def test_a_vehicle_of_a_large_swarm_flies_in_the_scaled_arena_from_the_launchers
     far = tuple(starts.max(axis=0))  # past the 15-vehicle arena's 700 m
     assert vehicle_config(args, 250, far).arena.contains(*far) and max(far) > 700
     alone = build_parser().parse_args(["vehicles", "--count=1"])
-    with pytest.raises(FormationError, match="outside the arena"):
+    with pytest.raises(InputError, match="outside the arena"):
         vehicle_config(alone, 1, far)
 
 

@@ -78,6 +78,7 @@ def quick(child, tmp_path_factory):
     return out
 
 
+@pytest.mark.process
 def test_every_file_is_written_and_every_csv_parses(quick):
     for name, files in FILES.items():
         for file in files:
@@ -94,6 +95,7 @@ def test_every_file_is_written_and_every_csv_parses(quick):
                             assert np.isfinite(float(value)), (path, key, value)
 
 
+@pytest.mark.process
 def test_the_cli_in_a_child_process_writes_the_same_numbers(quick, child):
     process, out = child
     stdout, stderr = process.communicate(timeout=120)
@@ -104,6 +106,7 @@ def test_the_cli_in_a_child_process_writes_the_same_numbers(quick, child):
             assert (out / name / file).read_text() == (quick / name / file).read_text()
 
 
+@pytest.mark.process
 def test_a_trial_depends_only_on_seed_and_trial(quick, tmp_path):
     for seed in (0, 1):
         out = tmp_path / str(seed)
@@ -116,6 +119,7 @@ def test_a_trial_depends_only_on_seed_and_trial(quick, tmp_path):
     assert trial_seeds(0, 3, 2) == trial_seeds(0, 3, 2) != trial_seeds(0, 4, 2)
 
 
+@pytest.mark.process
 def test_illustration_reports_the_four_conversions_and_the_far_center_phases(quick):
     conversions = read_csv(quick / "illustration" / "conversions.csv")
     assert [row["figure"] for row in conversions] == ["fig6", "fig7", "fig8", "fig9"]
@@ -145,6 +149,7 @@ def test_group_joins_an_approach_to_the_forming_phase_after_it():
     assert [len(g) for g in group(runs)] == [1, 1, 2]
 
 
+@pytest.mark.process
 def test_hungarian_is_cheaper_than_fixed_and_random_on_average(quick):
     rows = read_csv(quick / "cost-comparison" / "trials.csv")
     for case in ("square-leader", "circle-center"):
@@ -167,18 +172,21 @@ def sweep(quick, key):
     return values, means, float(fit["slope"])
 
 
+@pytest.mark.process
 def test_bias_falls_with_the_number_of_measurements(quick):
     n, bias, slope = sweep(quick, "a")
     assert n[0] < n[-1] and bias[-1] < bias[0]
     assert slope > 0  # bias rises with sigma/sqrt(n), so falls with n
 
 
+@pytest.mark.process
 def test_bias_falls_with_the_bits_of_quantisation(quick):
     b, bias, slope = sweep(quick, "c")
     assert b[0] < b[-1] and bias[-1] < bias[0]
     assert slope > 0  # bias rises with the ring width R/n_r = R 2^-b, so falls with b
 
 
+@pytest.mark.process
 def test_bias_rises_with_sigma(quick):
     sigma, bias, slope = sweep(quick, "b")
     assert sigma[0] < sigma[-1] and bias[-1] > bias[0]

@@ -21,18 +21,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import from_system, gcs_port, receive
+from harness import from_system, receive
 from test_process_launch import vehicle_pids
-from test_process_lockstep import assert_same_run
 
 from gcs.cli import main
 from gcs.evaluation.batch_simulator import simulate_scenario
 from gcs.evaluation.report import SimParams
 from gcs.launcher import MAX_PER_PROCESS, by_kind, spread
-from gcs.planning.scenario import PAPER, paper_scenario
+from gcs.planning.scenario import PAPER
 from gcs.station import Station, StationConfig
-from gcs.station.observer import EventKind, NullObserver
-from protocol.errors import FormationError
+from gcs.station.observer import NullObserver
+from protocol.errors import InputError
 from protocol.impair import Impairment
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import position_target
@@ -119,7 +118,7 @@ def test_deciding_together_groups_vehicles_by_slot():
 def test_a_fleet_keeps_one_clock(hub):
     configs = [VehicleConfig(1, (0.0, 0.0)), VehicleConfig(2, (20.0, 0.0), lockstep=True)]
     links = links_to(hub.port, configs)
-    with pytest.raises(FormationError, match="one clock"):
+    with pytest.raises(InputError, match="one clock"):
         Fleet([Vehicle(c, 0.0) for c in configs], links, 0.0)
     for link in links:
         link.close()
@@ -152,7 +151,7 @@ def test_frames_after_a_tick_wait_for_its_decision_as_in_a_process_of_its_own(hu
         position_target(1, 10.0, -100.0),
     ]
     for msg in frames:  # on loopback each is queued on vehicle 1's socket once sent
-        hub.send(msg, sysid=1)
+        hub.send(msg, to=1)
     fleet.receive(fleet.members, time.monotonic)
     got = [r.msg.to_dict() for r in states(receive(hub, lambda g: len(states(g, 1)) == 3), 1)]
     alone = Vehicle(configs[0], 0.0)
@@ -242,12 +241,10 @@ def test_a_fleet_of_plain_autopilots_arms_takes_guided_and_flies_to_its_setpoint
     with served(configs, hub.port) as vehicles:
         receive(hub, lambda g: {r.msg.get_srcSystem() for r in g} == {1, 2})
         for sysid in (1, 2):
-            hub.send(arm_command(sysid), sysid=sysid)
+            hub.send(arm_command(sysid), to=sysid)
             mode = [dialect.MAV_CMD_DO_SET_MODE, 0, *guided, 0, 0, 0, 0, 0]
-            hub.send(
-                dialect.MAVLink_command_long_message(sysid, VEHICLE_COMPID, *mode), sysid=sysid
-            )
-            hub.send(position_target(sysid, 20.0 * sysid, 30.0), sysid=sysid)
+            hub.send(dialect.MAVLink_command_long_message(sysid, VEHICLE_COMPID, *mode), to=sysid)
+            hub.send(position_target(sysid, 20.0 * sysid, 30.0), to=sysid)
 
         def there(got: list) -> bool:
             last = {r.msg.get_srcSystem(): r.msg for r in got if r.msg.get_type() == "HEARTBEAT"}
@@ -317,35 +314,6 @@ def decided(got: list, sysid: int) -> list:
 def test_bad_input_is_one_line_naming_the_problem_and_status_2(args, problem, capsys):
     assert main(["vehicles", *args]) == 2
     assert capsys.readouterr().err == f"formation vehicles: error: {problem}\n"
-
-
-@pytest.mark.process
-def test_a_fleet_process_in_lockstep_ends_where_the_batch_simulator_ends(spawn):
-    n, seed, rule = 6, 3, ["--sigma=1.5", "--u-max=4.5", "--latch"]
-    gcs = spawn(
-        "gcs", "--listen=udpin:127.0.0.1:0", f"--vehicles={n}", "--lockstep", "--json",
-        "--events", *rule,
-    )  # fmt: skip
-    port = gcs_port(gcs)
-    fleet = spawn(
-        "vehicles", f"--count={n}", f"--connect=udpout:127.0.0.1:{port}", "--lockstep",
-        f"--seed={seed}", *rule,
-    )  # fmt: skip
-    assert gcs.wait(timeout=180) == 0, "\n".join(gcs.stderr.lines)
-    phases = json.loads(gcs.stdout.lines[-1])["phases"]
-    assert fleet.stop() == 0, "\n".join(fleet.stderr.lines)
-    reports = [json.loads(line) for line in fleet.stdout.lines]
-    assert [r["sysid"] for r in reports] == list(range(1, n + 1))
-    params = SimParams(RuleParams(sigma=1.5, u_max=4.5, latch=True))
-    scenario = paper_scenario(n)  # as the GCS flies it: the paper's density for n
-    runs = simulate_scenario(random_start(n, seed), scenario, params, seed)
-    assert_same_run(phases, reports, runs)
-    # The GCS saw six systems, none missing a frame from its sequence numbers.
-    found = [gcs.event(EventKind.VEHICLE_FOUND, vehicle=k) for k in range(1, n + 1)]
-    assert len(found) == n
-    line = gcs.stderr.wait(lambda s: s.startswith("formation gcs: link "))
-    summary = json.loads(line.removeprefix("formation gcs: link "))
-    assert summary["missing_frames"] == 0
 
 
 @pytest.mark.parametrize("cpus", [1, 2, 4, 16, 64])

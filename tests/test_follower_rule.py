@@ -5,7 +5,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim import noise
 from vehicle_sim.follower_rule import (
     Neighbours,
@@ -166,7 +166,7 @@ def test_noise_is_keyed_not_ordered():
     ],
 )
 def test_nonsense_parameters_are_refused(change, message):
-    with pytest.raises(FormationError, match=message):
+    with pytest.raises(InputError, match=message):
         RuleParams(**change)
 
 

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from gcs.planning import formations
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim import paper
 
 AREA = paper.AREA
@@ -77,7 +77,7 @@ def test_tree_depths_counts_the_hops_to_the_root():
 
 def test_an_unknown_tree_is_refused():
     formation = formations.square(8, AREA)
-    with pytest.raises(FormationError, match="tree must be one of star, paper, got 'chain'"):
+    with pytest.raises(InputError, match="tree must be one of star, paper, got 'chain'"):
         formations.reference_tree(formation, "chain")
 
 
@@ -194,7 +194,7 @@ def test_triangle_split_spaces_slots_evenly():
     ],
 )
 def test_bad_shapes_are_refused(shape, n, area, message):
-    with pytest.raises(FormationError, match=message):
+    with pytest.raises(InputError, match=message):
         formations.SHAPES[shape](n, area)
 
 
@@ -227,7 +227,7 @@ def test_slots_from_json_and_csv(tmp_path):
 def test_bad_slot_files_are_refused(tmp_path, text, suffix, message):
     path = tmp_path / f"f{suffix}"
     path.write_text(text)
-    with pytest.raises(FormationError, match=message):
+    with pytest.raises(InputError, match=message):
         formations.load(path)
 
 
@@ -235,7 +235,7 @@ def test_make_checks_the_file_size_against_the_vehicles(tmp_path):
     path = tmp_path / "f.json"
     path.write_text("[[0, 0], [1, 0], [0, 1]]")
     assert formations.make(str(path), 3, AREA).size == 3
-    with pytest.raises(FormationError, match="3 slots but there are 4 vehicles"):
+    with pytest.raises(InputError, match="3 slots but there are 4 vehicles"):
         formations.make(str(path), 4, AREA)
-    with pytest.raises(FormationError, match="cannot read"):
+    with pytest.raises(InputError, match="cannot read"):
         formations.make(str(tmp_path / "missing.csv"), 4, AREA)

@@ -13,7 +13,7 @@ from geographiclib.geodesic import Geodesic
 from harness import from_system, of_type, receive
 
 from gcs.cli import main
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import (
     DEFAULT_ORIGIN,
     EARTH_RADIUS_M,
@@ -160,7 +160,7 @@ def test_an_origin_is_parsed_with_or_without_altitude():
     ],
 )
 def test_an_origin_out_of_range_or_malformed_is_refused_naming_the_problem(text, problem):
-    with pytest.raises(FormationError, match="^" + problem.replace("[", r"\[").replace("(", r"\(")):
+    with pytest.raises(InputError, match="^" + problem.replace("[", r"\[").replace("(", r"\(")):
         parse_origin(text)
 
 

@@ -1,6 +1,7 @@
 """MAVProxy (a ground station and router we did not write) between our GCS and our vehicles:
-it routes every frame, our dialect included, and lockstep still matches the batch simulator; a
-mixed swarm (own-rule vehicles and stock autopilots whose rule the GCS hosts) flies through it.
+it routes every frame, our dialect included, and lockstep still matches the batch simulator (the
+exact check that nothing was lost or changed on the way); a mixed swarm (own-rule vehicles and
+stock autopilots whose rule the GCS hosts) flies through it.
 
 Topology: MAVProxy's master link goes to our GCS; each vehicle has its own MAVProxy output
 (`--out udpin:...`), because a pymavlink udpin endpoint answers only the last peer it heard.
@@ -60,26 +61,9 @@ def mavproxy(spawn, tmp_path, *links: str, tlog: Path | None = None):
     )
 
 
-def start_vehicles(spawn, outputs: list[int], in_one_process: bool):
-    """Vehicle k on output port k: processes of their own, or one fleet process; a function
-    that stops them and returns their reports."""
-    if not in_one_process:
-        vehicles = [
-            spawn(*vehicle_args(k, port, "--lockstep")) for k, port in enumerate(outputs, start=1)
-        ]
-        return lambda: [vehicle.report() for vehicle in vehicles]
-    connects = [f"--connect=udpout:127.0.0.1:{port}" for port in outputs]
-    fleet = spawn("vehicles", f"--count={len(outputs)}", *connects, "--lockstep")
-
-    def reports() -> list[dict]:
-        assert fleet.stop() == 0, "\n".join(fleet.stderr.lines)
-        return [json.loads(line) for line in fleet.stdout.lines]
-
-    return reports
-
-
-@pytest.mark.parametrize("in_one_process", [False, True], ids=["processes", "fleet"])
-def test_lockstep_through_mavproxy_matches_the_batch_simulator(spawn, tmp_path, in_one_process):
+def test_lockstep_through_mavproxy_matches_the_batch_simulator(spawn, tmp_path):
+    """The vehicles are one fleet process, each on an output of its own (MAVProxy cannot tell
+    them from processes: the next test); the mixed swarm's test has processes of their own."""
     n = 4
     gcs = spawn("gcs", "--listen=udpin:127.0.0.1:0", f"--vehicles={n}", "--lockstep", "--json")
     outputs = [free_port() for _ in range(n)]
@@ -89,10 +73,12 @@ def test_lockstep_through_mavproxy_matches_the_batch_simulator(spawn, tmp_path, 
         f"--master=udpout:127.0.0.1:{gcs_port(gcs)}",
         *[f"--out=udpin:127.0.0.1:{port}" for port in outputs],
     )
-    stop_vehicles = start_vehicles(spawn, outputs, in_one_process)
+    connects = [f"--connect=udpout:127.0.0.1:{port}" for port in outputs]
+    fleet = spawn("vehicles", f"--count={n}", *connects, "--lockstep")
     assert gcs.wait(timeout=180) == 0, "\n".join(gcs.stderr.lines + router.stdout.lines)
     phases = json.loads(gcs.stdout.lines[-1])["phases"]
-    reports = stop_vehicles()
+    assert fleet.stop() == 0, "\n".join(fleet.stderr.lines)
+    reports = [json.loads(line) for line in fleet.stdout.lines]
     assert [r["sysid"] for r in reports] == list(range(1, n + 1))
     runs = simulate_scenario(random_start(n, 0), paper_scenario(n))
     assert_same_run(phases, reports, runs)

@@ -78,6 +78,17 @@ def test_the_planning_core_imports_neither_the_station_nor_the_commands():
     assert {path: names for path, names in wrong.items() if names} == {}
 
 
+def test_the_experiments_import_no_command():
+    """Their configuration is `gcs.options`', not a command's argparse."""
+    wrong = {
+        str(path.relative_to(ROOT)): sorted(
+            name for name in submodules(path) if name.startswith(("gcs.commands", "gcs.cli"))
+        )
+        for path in modules("gcs/experiments")
+    }
+    assert {path: names for path, names in wrong.items() if names} == {}
+
+
 def test_the_rule_is_checked_on_real_imports():
     assert imports(ROOT / "gcs" / "station" / "loop.py") >= {"gcs", "protocol"}
     assert "protocol" in imports(ROOT / "vehicle_sim" / "vehicle.py")

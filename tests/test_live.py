@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import re
 import socket
-import subprocess
 import time
 from collections import Counter
 from collections.abc import Iterator
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import CLI
+from harness import formation
 from mcap.reader import make_reader
 
 from gcs.evaluation.report import REPORT_NAMES
@@ -244,20 +243,15 @@ def test_launch_serves_the_scene_telemetry_and_events_as_the_vehicles_fly(spawn,
     assert all(got <= file[topic] for topic, got in served(messages).items())  # the same bytes
 
 
-def test_live_on_a_port_in_use_is_one_line_and_status_2(tmp_path):
+def test_live_on_a_port_in_use_is_one_line_and_status_2(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     with socket.create_server(("127.0.0.1", 0)) as taken:
         port = taken.getsockname()[1]
         for command in (
             ["gcs", "--listen", "udpin:127.0.0.1:0", "--vehicles", "2"],
             ["launch", "--vehicles", "2"],
         ):
-            done = subprocess.run(
-                [*CLI, *command, "--live", f"127.0.0.1:{port}"],
-                cwd=tmp_path,
-                capture_output=True,
-                text=True,
-                timeout=60,
-            )
+            done = formation(*command, "--live", f"127.0.0.1:{port}")
             assert done.returncode == 2
             assert done.stderr == (
                 f"formation {command[0]}: error: cannot serve Foxglove on 127.0.0.1:{port}: "
@@ -276,8 +270,6 @@ def test_live_on_a_port_in_use_is_one_line_and_status_2(tmp_path):
     ],
 )
 def test_a_bad_live_address_is_one_line_and_status_2(address, message):
-    done = subprocess.run(
-        [*CLI, "gcs", f"--live={address}"], capture_output=True, text=True, timeout=60
-    )
+    done = formation("gcs", f"--live={address}")
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and message in done.stderr

@@ -14,7 +14,7 @@ from gcs.cli import main
 from gcs.recording.reader import read_recording
 from gcs.recording.wire import network_of_flags
 from gcs.station.swarm import REFUSED_OTHER_NETWORK, Swarm
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect, vehicle_id
 from protocol.messages import heartbeat
@@ -90,7 +90,7 @@ def test_the_counters_add_up_over_the_networks(two):
 def test_how_many_networks_a_swarm_needs():
     assert [networks_for(n) for n in (1, 250, 251, 1000, 1001)] == [1, 1, 2, 4, 5]
     check_room(1000, 4)
-    with pytest.raises(FormationError, match="4 network"):
+    with pytest.raises(InputError, match="4 network"):
         check_room(1001, 4)
 
 

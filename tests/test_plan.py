@@ -11,7 +11,7 @@ from gcs.planning.modes import Mode
 from gcs.planning.orders import orders_for
 from gcs.planning.plan import approach_threshold, approached, plan_conversion
 from gcs.planning.scenario import Scenario, Step, load_scenario, phases_of
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim import paper
 
 AREA = paper.AREA
@@ -91,13 +91,13 @@ def test_leader_then_center(start):
 
 def test_inconsistent_requests_are_refused(start):
     formation = formations.circle(15, AREA)
-    with pytest.raises(FormationError, match="mode must be"):
+    with pytest.raises(InputError, match="mode must be"):
         plan_conversion(start, formation, "diagonal")
-    with pytest.raises(FormationError, match="only in center mode"):
+    with pytest.raises(InputError, match="only in center mode"):
         plan_conversion(start, formation, "leader", center=(0.0, 0.0))
-    with pytest.raises(FormationError, match="only in leader mode"):
+    with pytest.raises(InputError, match="only in leader mode"):
         plan_conversion(start, formation, "center", leader=2)
-    with pytest.raises(FormationError, match="d0"):
+    with pytest.raises(InputError, match="d0"):
         plan_conversion(start, formation, "center", center=(1e4, 0.0), d0=-1.0)
 
 
@@ -163,11 +163,11 @@ def test_a_scenario_step_names_its_tree(tmp_path):
     first, second = load_scenario(path).steps
     assert first.tree == Tree.PAPER and second.tree == Tree.STAR
     path.write_text(json.dumps({"steps": [{"formation": "square", "tree": "chain"}]}))
-    with pytest.raises(FormationError, match="steps.json step 1: tree must be one of star, paper"):
+    with pytest.raises(InputError, match="steps.json step 1: tree must be one of star, paper"):
         load_scenario(path)
 
 
 def test_an_unknown_tree_is_refused_by_the_planner(start):
     formation = formations.square(15, AREA)
-    with pytest.raises(FormationError, match="tree must be one of"):
+    with pytest.raises(InputError, match="tree must be one of"):
         plan_conversion(start, formation, "leader", tree="chain")

@@ -12,7 +12,7 @@ from harness import free_port, gcs_port, receive, vehicle_args
 from gcs.recording.reader import read_recording
 from gcs.recording.summary import link_counters
 from protocol.link import Link, Received
-from protocol.mavlink import StateFlag, dialect
+from protocol.mavlink import DEFAULT_SLOT_RATE, StateFlag, dialect
 from vehicle_sim.paper import random_start
 
 pytestmark = pytest.mark.process
@@ -122,7 +122,7 @@ def test_a_gcs_killed_mid_phase_leaves_every_vehicle_holding_then_landed(spawn):
     gcs.kill()
     killed = time.monotonic()
     with Link(f"udpin:127.0.0.1:{port}", source_system=254, source_component=190) as ear:
-        holding, landed = {}, {}
+        holding, told, landed = {}, {}, {}
 
         def done(got: list[Received]) -> bool:
             now = time.monotonic() - killed
@@ -130,14 +130,20 @@ def test_a_gcs_killed_mid_phase_leaves_every_vehicle_holding_then_landed(spawn):
                 sysid, msg = r.msg.get_srcSystem(), r.msg
                 if msg.get_type() == "FORMATION_STATE" and msg.flags & StateFlag.FAILSAFE:
                     holding.setdefault(sysid, (now, msg.next_x, msg.next_y))
+                if msg.get_type() == "STATUSTEXT" and msg.text.startswith("failsafe: no GCS"):
+                    told.setdefault(sysid, now)
                 if msg.get_type() == "EXTENDED_SYS_STATE" and msg.landed_state == ON_GROUND:
                     landed.setdefault(sysid, now)
             return len(landed) == 4
 
         got = receive(ear, done, timeout=30)
-    assert set(holding) == {1, 2, 3, 4}
+    assert set(holding) == set(told) == {1, 2, 3, 4}
     assert all(t < 1 + 1.0 for t, _, _ in holding.values())  # gcs timeout, a slot, the kill
-    assert all(1 + 2 <= t < 1 + 2 + 1.5 for t in landed.values())
+    assert all(t < 1 + 2 + 1.5 for t in landed.values())
+    # Both timeouts run from the last frame a vehicle heard, a little before the kill: landed
+    # --land-after after holding for the GCS, to a turn of its loop (a slot).
+    slot_s = 1 / DEFAULT_SLOT_RATE
+    assert all(2 - slot_s <= landed[s] - told[s] < 2 + slot_s for s in landed), (told, landed)
     for sysid, (_, x, y) in holding.items():
         states = [
             r.msg

@@ -112,7 +112,8 @@ def vehicle_pids(pid: int, count: int) -> list[int]:
     deadline = time.monotonic() + TIMEOUT_S
     while True:
         kids = children_of(pid)
-        vehicles = [k for k in kids if b"vehicle" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        # By the command run: a child not yet past exec still shows the launcher's (--vehicles=).
+        vehicles = [k for k in kids if {"vehicle", "vehicles"} & set(command_line(k))]
         if len(vehicles) == count:
             return vehicles
         assert time.monotonic() < deadline, f"only {kids} started"

@@ -6,14 +6,14 @@ from __future__ import annotations
 import json
 import math
 import signal
-import time
 
 import pytest
-from harness import gcs_port, vehicle_args
+from harness import gcs_port, until, vehicle_args
 from test_recording import messages
 
 from gcs.recording.channels import location_topic
-from gcs.recording.reader import read_recording
+from gcs.recording.reader import Recording, read_recording
+from protocol.errors import InputError
 from protocol.geodetic import Origin, to_local
 
 pytestmark = pytest.mark.process
@@ -47,17 +47,34 @@ def test_a_stopped_gcs_leaves_a_finished_recording(spawn, tmp_path, signum):
 
 
 def test_a_killed_gcs_leaves_all_but_its_last_moments(spawn, tmp_path):
+    """Killed alone, the GCS loses only what it had not yet piped to its writer: the writer
+    keeps what it had written and finishes the file with the rest."""
     log = tmp_path / "run.mcap"
     gcs = fly_until_phase_started(spawn, log)
-    time.sleep(1.5)  # traffic older than the kill by more than the writer's flush period
-    killed_at_ns = time.time_ns()
+    written = until(lambda: flight_on_disk(log))
     gcs.process.kill()
     gcs.wait()
-    recording = read_recording(log)
+    recording = until(lambda: finished(log))
     kinds = [event.kind for event in recording.events]
     assert kinds.count("vehicle_found") == 2 and "phase_started" in kinds
-    assert recording.frames
-    assert killed_at_ns - recording.end_ns < 1_000_000_000
+    assert recording.frames[: len(written.frames)] == written.frames
+    assert recording.end_ns >= written.end_ns
+
+
+def flight_on_disk(log) -> Recording | None:
+    """The recording as its writer has written it so far, once it holds frames of the flight."""
+    try:
+        recording = read_recording(log)
+    except InputError:  # not there yet, or not yet as long as MCAP's magic
+        return None
+    started = [e.time_ns for e in recording.events if e.kind == "phase_started"]
+    flown = started and any(frame.time_ns > started[0] for frame in recording.frames)
+    return recording if flown else None
+
+
+def finished(log) -> Recording | None:
+    recording = read_recording(log)
+    return recording if recording.finished else None
 
 
 def test_the_scene_gives_every_vehicle_a_location_fix_around_the_stations_origin(spawn, tmp_path):

@@ -36,7 +36,7 @@ def command(sysid: int, cmd: int, p1: float = 0.0, p2: float = 0.0):
 
 def ack_of(hub: Link, sysid: int, msg, also: str | None = None):
     """Send a command; its COMMAND_ACK and (if asked) the first message of type `also`."""
-    hub.send(msg, sysid=sysid)
+    hub.send(msg, to=sysid)
 
     def done(got) -> bool:
         acks = [m for m in of_type(got, "COMMAND_ACK") if m.command == msg.command]
@@ -98,7 +98,7 @@ def test_it_announces_itself_and_answers_over_udp_with_its_options(spawn, hub):
         hub, 7, command(7, dialect.MAV_CMD_GET_MESSAGE_INTERVAL, 32), also="MESSAGE_INTERVAL"
     )
     assert interval.interval_us == 50_000  # --telemetry-rate=20
-    hub.send(position_target(7, 60.0, 0.0), sysid=7)
+    hub.send(position_target(7, 60.0, 0.0), to=7)
     refusal = of_type(receive(hub, lambda g: of_type(g, "STATUSTEXT")), "STATUSTEXT")
     assert "outside the arena" in refusal[0].text  # --arena-max=50,50
     report = vehicle.report()
@@ -111,7 +111,7 @@ def test_a_setpoint_flies_it_there_in_real_time(spawn, hub):
     arm(hub)
     setpoint = position_target(1, 40.0, 60.0)
     ring = 300 / 128
-    position_near(hub, 40.0, 60.0, 2 * ring, lambda: hub.send(setpoint, sysid=1))
+    position_near(hub, 40.0, 60.0, 2 * ring, lambda: hub.send(setpoint, to=1))
     assert vehicle.report()["refused"] == {}
 
 
@@ -119,13 +119,13 @@ def test_in_lockstep_it_decides_only_on_ticks_and_repeats_lost_answers(spawn, hu
     start(spawn, hub, 1, "--lockstep")
     wait_found(hub)
     arm(hub)
-    hub.send(position_target(1, 50.0, 20.0), sysid=1)
+    hub.send(position_target(1, 50.0, 20.0), to=1)
     # half a second of telemetry: three slots of the default 6 Hz, had it been real time
     got = receive(hub, lambda g: len(of_type(g, "LOCAL_POSITION_NED")) >= 5)
     assert all(m.flags & PENDING for m in of_type(got, "FORMATION_STATE"))
     decided = []
     for slot in (0, 0, 1, 7):
-        hub.send(dialect.MAVLink_formation_tick_message(slot, 0), sysid=1)
+        hub.send(dialect.MAVLink_formation_tick_message(slot, 0), to=1)
         decided += of_type(receive(hub, lambda g: of_type(g, "FORMATION_STATE")), "FORMATION_STATE")
     assert [m.slot for m in decided] == [0, 0, 1, 7]
     assert decided[0].to_dict() == decided[1].to_dict()
@@ -187,7 +187,7 @@ def test_with_signing_it_answers_only_frames_signed_with_its_key(spawn):
         assert all(r.msg.get_msgbuf()[2] & dialect.MAVLINK_IFLAG_SIGNED for r in got)
         address = hub.address_of(1)
         for peer in (unsigned, wrong):
-            peer.send(command(1, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), addr=address)
+            peer.send(command(1, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0), to=address)
         arm(hub)
         assert not unsigned.poll(0.0) and not wrong.poll(0.0)
         dropped = vehicle.report()["link"]["dropped"]
@@ -216,7 +216,7 @@ def test_a_vehicle_whose_gcs_falls_silent_holds_then_lands(spawn, hub):
     )
     wait_found(hub)
     arm(hub)
-    hub.send(position_target(1, 600.0, 20.0), sysid=1)  # far: 12 s of flight
+    hub.send(position_target(1, 600.0, 20.0), to=1)  # far: 12 s of flight
     # The last frame it hears from a GCS; its echo tells when, on the vehicle's clock.
     got = receive(hub, lambda g: of_type(g, "POSITION_TARGET_LOCAL_NED"))
     silent_ms = of_type(got, "POSITION_TARGET_LOCAL_NED")[0].time_boot_ms

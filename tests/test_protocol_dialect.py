@@ -137,7 +137,7 @@ def test_round_trip_both_directions(pair, msg) -> None:
     assert got.get_type() == msg.get_type()
     assert got.to_dict() == msg.to_dict()
     assert got.get_srcSystem() == 7
-    gcs.send(msg, sysid=7)
+    gcs.send(msg, to=7)
     back = _one(vehicle)
     assert back.to_dict() == msg.to_dict()
     assert back.get_srcSystem() == GCS_SYSID

@@ -14,9 +14,9 @@ from harness import of_type, receive, vehicle_args
 from gcs.cli import main
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.impair import Channel, Impairment, parse_impairment
-from protocol.link import Link, Received
+from protocol.link import Link, Received, Recipient
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect, vehicle_id
 
 N = 2000
@@ -75,15 +75,15 @@ def test_the_option_text_reads_back_to_the_same_impairment(impairment: Impairmen
     ],
 )
 def test_bad_option_text_names_the_problem(text: str, message: str) -> None:
-    with pytest.raises(FormationError) as error:
+    with pytest.raises(InputError) as error:
         parse_impairment(text)
     assert message in str(error.value)
 
 
 def test_an_impairment_built_directly_is_checked_too() -> None:
-    with pytest.raises(FormationError, match="loss"):
+    with pytest.raises(InputError, match="loss"):
         Impairment(loss=1.0)
-    with pytest.raises(FormationError, match="delay"):
+    with pytest.raises(InputError, match="delay"):
         Impairment(delay_s=math.nan)
 
 
@@ -180,7 +180,9 @@ def vehicle_fixture(hub: Link, request) -> Iterator[Link]:
         yield vehicle
 
 
-def exchange(sender: Link, receiver: Link, n: int, **to) -> tuple[list[Received], list[float]]:
+def exchange(
+    sender: Link, receiver: Link, n: int, to: Recipient = None
+) -> tuple[list[Received], list[float]]:
     """Send ticks 0..n-1, polling both links as a GCS and a vehicle would, until neither holds
     anything back and nothing more arrives; what the receiver accepted, and when each tick was
     sent (Unix time)."""
@@ -188,7 +190,7 @@ def exchange(sender: Link, receiver: Link, n: int, **to) -> tuple[list[Received]
     sent_at: list[float] = []
     for slot in range(n):
         sent_at.append(time.time())
-        sender.send(tick(slot), **to)
+        sender.send(tick(slot), to=to)
         if slot % 50 == 0:  # keep the receiver's socket buffer from overflowing
             got += receiver.poll(0.0)
     while True:
@@ -232,7 +234,7 @@ def test_the_same_system_in_another_network_loses_other_datagrams(hub) -> None:
 def test_incoming_loss_is_counted_and_recorded_as_dropped(hub, vehicle) -> None:
     seen: list[tuple] = []
     vehicle.on_frame = lambda direction, t, peer, raw, msg: seen.append((direction, msg is None))
-    got, _ = exchange(hub, vehicle, N, addr=vehicle.local_address)
+    got, _ = exchange(hub, vehicle, N, to=vehicle.local_address)
     low, high = binomial_bounds(N, 1 - LOSS)
     assert low <= len(got) <= high
     assert len(got) == vehicle.stats.rx_datagrams == N - vehicle.stats.impaired["dropped_in"]
@@ -267,7 +269,7 @@ def test_held_datagrams_arrive_no_earlier_than_the_delay_both_ways(hub, vehicle)
     out, sent_at = exchange(vehicle, hub, 20)
     assert vehicle.stats.impaired["delayed_out"] == 20 and len(out) == 20
     assert all(r.time_s - sent_at[r.msg.slot] >= DELAY_S for r in out)
-    back, sent_at = exchange(hub, vehicle, 20, addr=vehicle.local_address)
+    back, sent_at = exchange(hub, vehicle, 20, to=vehicle.local_address)
     assert vehicle.stats.impaired["delayed_in"] == 20
     assert sorted(r.msg.slot for r in back) == list(range(20))
     assert all(r.time_s - sent_at[r.msg.slot] >= DELAY_S for r in back)
@@ -293,7 +295,7 @@ def run_both_ways(impairment: Impairment | None) -> tuple[list[int], list[int], 
         seen: list[tuple] = []
         vehicle.on_frame = lambda d, t, peer, raw, msg: seen.append((d, raw, msg is None))
         out, _ = exchange(vehicle, hub, 300)
-        back, _ = exchange(hub, vehicle, 300, addr=vehicle.local_address)
+        back, _ = exchange(hub, vehicle, 300, to=vehicle.local_address)
         slots = [r.msg.slot for r in out], [r.msg.slot for r in back]
         return *slots, seen, vehicle.stats.summary()
 
@@ -311,6 +313,8 @@ def test_no_loss_and_no_delay_is_the_unimpaired_link() -> None:
     assert run_both_ways(Impairment(seed=8)) == run_both_ways(None)
 
 
+@pytest.mark.process
+@pytest.mark.process  # the recorder's writer is a child process
 def test_a_recording_of_an_impaired_link_shows_what_was_lost(tmp_path) -> None:
     """The GCS's recorder on an impaired hub: lost datagrams are its dropped frames, rx and tx
     (read back from the MCAP file)."""
@@ -326,7 +330,7 @@ def test_a_recording_of_an_impaired_link_shows_what_was_lost(tmp_path) -> None:
         impaired_vehicle(hub, None) as vehicle,
     ):
         exchange(vehicle, hub, 300)
-        exchange(hub, vehicle, 300, addr=vehicle.local_address)
+        exchange(hub, vehicle, 300, to=vehicle.local_address)
     recorder.close()
     frames = read_recording(recorder.path).frames
     kinds = Counter((f.tx, f.dropped) for f in frames)
@@ -365,7 +369,7 @@ def test_a_vehicle_with_a_delayed_link_answers_two_delays_later(spawn, hub) -> N
         1, VEHICLE_COMPID, dialect.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0
     )
     asked = time.time()
-    hub.send(request, sysid=1)
+    hub.send(request, to=1)
     got = receive(hub, lambda got: bool(of_type(got, "COMMAND_ACK")))
     answered = next(r for r in got if r.msg.get_type() == "COMMAND_ACK")
     assert answered.time_s - asked >= 0.6

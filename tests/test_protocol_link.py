@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from protocol.errors import LinkError, UnknownSystemError
-from protocol.link import BATCH_BYTES, Link, Received
+from protocol.link import BATCH_BYTES, EVERYONE, Everyone, Link, Received
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
 
@@ -77,7 +77,7 @@ def test_hub_keeps_one_address_per_sysid_and_sends_to_the_right_one(hub: Link) -
         assert {s: p.address for s, p in hub.peers.items()} == {
             s: v.local_address for s, v in vehicles.items()
         }
-        hub.send(tick(5), sysid=2)
+        hub.send(tick(5), to=2)
         assert [r.msg.slot for r in receive(vehicles[2], 1)] == [5]
         assert vehicles[1].poll(0.1) == [] and vehicles[3].poll(0.0) == []
     finally:
@@ -89,7 +89,7 @@ def test_reply_to_the_address_a_frame_came_from(hub: Link) -> None:
     with vehicle(hub, 4) as v:
         v.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
         (got,) = receive(hub, 1)
-        hub.send(tick(9), addr=got.peer)
+        hub.send(tick(9), to=got.peer)
         assert [r.msg.slot for r in receive(v, 1)] == [9]
 
 
@@ -99,7 +99,7 @@ def test_broadcast_reaches_every_known_system_but_the_excluded(hub: Link) -> Non
         for v in vehicles:
             v.send(heartbeat(dialect.MAV_TYPE_GROUND_ROVER))
         receive(hub, 3)
-        hub.broadcast(tick(2), exclude={3})
+        hub.send(tick(2), to=Everyone(exclude={3}))
         assert [len(receive(v, 1, timeout=0.3)) for v in vehicles] == [1, 1, 0]
         assert hub.stats.tx["FORMATION_TICK"] == 2
     finally:
@@ -121,7 +121,7 @@ def test_forward_relays_exact_bytes_keeping_the_source(hub: Link) -> None:
             assert relayed.msg.get_srcSystem() == 1
             assert bytes(relayed.msg.get_msgbuf()) == sent
         assert vehicles[1].poll(0.1) == []
-        assert hub.forward(got.msg, sysids=[2]) == 1
+        assert hub.forward(got.msg, to=[2]) == 1
         assert len(receive(vehicles[2], 1)) == 1
     finally:
         for v in vehicles.values():
@@ -137,13 +137,13 @@ def test_a_restarted_vehicle_is_reached_at_its_new_address(hub: Link) -> None:
         receive(hub, 1)
         assert hub.address_of(5) == new.local_address
         assert hub.stats.address_changes == 1
-        hub.send(tick(), sysid=5)
+        hub.send(tick(), to=5)
         assert len(receive(new, 1)) == 1
 
 
 def test_hub_needs_a_destination(hub: Link) -> None:
     with pytest.raises(UnknownSystemError, match="system 8"):
-        hub.send(tick(), sysid=8)
+        hub.send(tick(), to=8)
     with pytest.raises(LinkError, match="listens"):
         hub.send(tick())
 
@@ -244,7 +244,7 @@ def test_frame_hook_sees_exact_bytes_both_ways(hub: Link, raw) -> None:
         raw(bad)
         receive(hub, 1)
         settle(hub, lambda: len(hub_frames) == 2)
-        reply = hub.send(tick(4), sysid=1)
+        reply = hub.send(tick(4), to=1)
         receive(v, 1)
     hub_port = ("127.0.0.1", hub.port)
     assert [(d, p, b) for d, _, p, b, _ in v_frames] == [
@@ -283,8 +283,8 @@ def frames_of(datagram: bytes) -> list:
 def test_relays_held_back_leave_in_one_datagram_per_receiver_before_anything_else(hub, raw_peer):
     relayed = [dialect.MAVLink(None).decode(bytearray(pack(state(k), 7))) for k in (1, 2, 3)]
     for msg in relayed:
-        assert hub.forward(msg, sysids=[4], hold=True) == 1
-    hub.send(tick(9), sysid=4)  # held relays go first
+        assert hub.forward(msg, to=[4], hold=True) == 1
+    hub.send(tick(9), to=4)  # held relays go first
     first, second = raw_peer.recv(65535), raw_peer.recv(65535)
     assert [m.slot for m in frames_of(first)] == [1, 2, 3]
     assert [m.get_type() for m in frames_of(second)] == ["FORMATION_TICK"]
@@ -294,7 +294,7 @@ def test_relays_held_back_leave_in_one_datagram_per_receiver_before_anything_els
 def test_many_held_relays_are_cut_into_datagrams_under_an_ethernet_mtu(hub, raw_peer):
     msg = dialect.MAVLink(None).decode(bytearray(pack(state(), 7)))
     for _ in range(100):
-        hub.forward(msg, sysids=[4], hold=True)
+        hub.forward(msg, to=[4], hold=True)
     hub.flush()
     sizes, count = [], 0
     while count < 100:
@@ -305,7 +305,7 @@ def test_many_held_relays_are_cut_into_datagrams_under_an_ethernet_mtu(hub, raw_
 
 
 def test_messages_sent_together_share_a_datagram_and_are_each_counted(hub, raw_peer):
-    hub.broadcast_together([tick(1), tick(2), heartbeat(dialect.MAV_TYPE_GCS)])
+    hub.send_batch([tick(1), tick(2), heartbeat(dialect.MAV_TYPE_GCS)], to=EVERYONE)
     datagram = raw_peer.recv(65535)
     assert [m.get_type() for m in frames_of(datagram)] == [
         "FORMATION_TICK",

@@ -6,7 +6,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from protocol.link import Link, Received
+from protocol.link import EVERYONE, Link, Received
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.signing import (
     SIGNING_EPOCH_UNIX_S,
@@ -63,7 +63,7 @@ def test_signed_frames_are_accepted_both_ways(hub: Link) -> None:
         assert frame[2] & dialect.MAVLINK_IFLAG_SIGNED and len(frame) == 10 + frame[1] + 2 + 13
         (got,) = receive(hub)
         assert got.msg.slot == 3 and got.msg._signed
-        hub.send(tick(4), sysid=1)
+        hub.send(tick(4), to=1)
         assert [r.msg.slot for r in receive(v)] == [4]
     assert hub.stats.rx_dropped == 0
 
@@ -120,7 +120,7 @@ def test_outgoing_timestamps_strictly_increase_and_follow_the_clock(hub: Link) -
         for slot in range(50):
             v.send(tick(slot))
         now[0] += 10.0
-        v.broadcast(tick(50))
+        v.send(tick(50), to=EVERYONE)
     stamps = [timestamp_of(f) for f in frames]
     assert all(a < b for a, b in zip(stamps, stamps[1:], strict=False))
     assert stamps[-1] >= signing_timestamp(now[0])

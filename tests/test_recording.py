@@ -1,4 +1,5 @@
-"""The recorder on real loopback links, read back with the mcap package's reader and ours."""
+"""The recorder on real loopback links, read back with the mcap package's reader and ours. A
+Recorder starts its writer process: the tests that record are marked `process`."""
 
 import hashlib
 import json
@@ -20,7 +21,7 @@ from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.recording.wire import RAW_TOPIC, SCENE_TOPIC, parse_entries
 from protocol.errors import FormationError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, to_local
-from protocol.link import Link
+from protocol.link import EVERYONE, Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
 
@@ -93,14 +94,14 @@ def fly(path: Path) -> Run:
         poll_until(hub, lambda got: len(got) >= len(SYSIDS))
         recorder.event(time.time(), "phase_started", {"name": "form", "phase": 1})
         for s in SYSIDS:
-            hub.send(dialect.MAVLink_formation_follow_message(s, 1, 1, 0, s, -s), sysid=s)
+            hub.send(dialect.MAVLink_formation_follow_message(s, 1, 1, 0, s, -s), to=s)
         garbage.sendto(GARBAGE, ("127.0.0.1", hub.port))
         for k in range(SLOTS):
             for s, v in vehicles.items():
                 v.send(dialect.MAVLink_formation_state_message(k, 1, s, k, s, k + 1, 1))
             for r in poll_until(hub, lambda got: len(got) >= len(SYSIDS)):
                 hub.forward(r.msg)
-            hub.broadcast(dialect.MAVLink_formation_tick_message(k, 1))
+            hub.send(dialect.MAVLink_formation_tick_message(k, 1), to=EVERYONE)
             positions = {s: (100.0 * s + 0.125, -40.0 * k) for s in SYSIDS}
             goals = {s: (float(s), -float(s)) for s in SYSIDS}
             recorder.scene(time.time(), positions, goals, list(goals.values()), {2: 1, 3: 1})
@@ -126,6 +127,7 @@ def messages(path: Path, topics=None) -> list:
         return list(make_reader(file).iter_messages(topics=topics, log_time_order=False))
 
 
+@pytest.mark.process
 def test_the_raw_channel_holds_every_frame_byte_for_byte(run: Run) -> None:
     raw = messages(run.path, [RAW_TOPIC])
     peers: dict = {}
@@ -148,6 +150,7 @@ def test_the_raw_channel_holds_every_frame_byte_for_byte(run: Run) -> None:
     assert b"".join(f.data for f in ours.frames if f.dropped) == GARBAGE
 
 
+@pytest.mark.process
 def test_the_summary_section_indexes_every_channel(run: Run) -> None:
     with open(run.path, "rb") as file:
         summary = make_reader(file).get_summary()
@@ -162,6 +165,7 @@ def test_the_summary_section_indexes_every_channel(run: Run) -> None:
     assert counts["/events"] == counts["/log"] == 3
 
 
+@pytest.mark.process
 def test_decoded_channels_hold_each_frame_once_as_json_of_its_dialect_schema(run: Run) -> None:
     decoded = [m for m in messages(run.path) if m[1].message_encoding == "json"]
     by_topic: dict[str, list] = {}
@@ -261,6 +265,7 @@ def test_nan_fields_become_null() -> None:
     assert json.loads(document)["param1"] == 1.0 and json.loads(document)["param2"] is None
 
 
+@pytest.mark.process
 def test_the_3d_scene_is_a_foxglove_scene_update(run: Run) -> None:
     scenes = messages(run.path, ["/scene"])
     schema, channel, message = scenes[-1]
@@ -290,6 +295,7 @@ def test_the_3d_scene_is_a_foxglove_scene_update(run: Run) -> None:
     assert compact["references"] == [{"system": 2, "reference": 1}, {"system": 3, "reference": 1}]
 
 
+@pytest.mark.process
 def test_each_vehicle_has_a_location_fix_per_scene_that_converts_back_to_its_position(
     run: Run,
 ) -> None:
@@ -317,6 +323,7 @@ def test_each_vehicle_has_a_location_fix_per_scene_that_converts_back_to_its_pos
             assert abs(fix["longitude"] - ORIGIN.longitude) < 0.01
 
 
+@pytest.mark.process
 def test_a_scene_may_name_vehicles_beyond_mavlink_system_ids(tmp_path: Path) -> None:
     path = tmp_path / "wide.mcap"
     with Recorder(path) as recorder:
@@ -328,6 +335,7 @@ def test_a_scene_may_name_vehicles_beyond_mavlink_system_ids(tmp_path: Path) -> 
     assert system["minimum"] == 0 and "maximum" not in system
 
 
+@pytest.mark.process
 def test_events_and_their_log_lines(run: Run) -> None:
     events = [json.loads(m.data) for _, _, m in messages(run.path, ["/events"])]
     assert [e["kind"] for e in events] == ["phase_started", "phase_finished", "vehicle_lost"]
@@ -337,6 +345,7 @@ def test_events_and_their_log_lines(run: Run) -> None:
     assert logs[2]["message"] == "vehicle_lost: system=3"
 
 
+@pytest.mark.process
 def test_metadata_names_the_run_and_the_dialect(run: Run) -> None:
     with open(run.path, "rb") as file:
         (record,) = [m for m in make_reader(file).iter_metadata() if m.name == "formation"]
@@ -355,6 +364,7 @@ def test_metadata_names_the_run_and_the_dialect(run: Run) -> None:
     assert meta["dialect_includes"] == "common.xml standard.xml minimal.xml"
 
 
+@pytest.mark.process
 def test_calls_after_close_are_ignored(tmp_path: Path) -> None:
     recorder = Recorder(tmp_path / "a" / "b.mcap")
     recorder.event(1.0, "plan_computed", {})
@@ -378,6 +388,7 @@ def test_log_path_is_in_logs_with_the_time() -> None:
     assert path == Path("logs/formation-20250304-050607-890.mcap")
 
 
+@pytest.mark.process
 def test_a_signal_the_process_was_started_ignoring_stays_ignored(tmp_path: Path) -> None:
     before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in the background of a script
     try:

@@ -1,4 +1,5 @@
-"""`formation replay` on a real recording (made by tests/recording_child.py), as a child process."""
+"""`formation replay` on a real recording (made by tests/recording_child.py, a child process with
+its recorder's writer), as a child process and in this one."""
 
 import re
 import shutil
@@ -21,6 +22,8 @@ from gcs.recording.summary import frame_type
 from gcs.recording.wire import RAW_TOPIC, parse_entries
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
+
+pytestmark = pytest.mark.process  # the recording is made by child processes
 
 CHILD = Path(__file__).with_name("recording_child.py")
 VEHICLES = 4
@@ -234,7 +237,6 @@ def test_bad_input_is_one_line_and_status_2(
     assert result.stderr.count("\n") == 1 and message in result.stderr
 
 
-@pytest.mark.process
 def test_live_serves_every_channel_of_the_recording_at_its_pace(spawn, recording: Path) -> None:
     speed = 4.0
     replay = spawn("replay", recording, "--live", "127.0.0.1:0", "--speed", speed)

@@ -18,9 +18,13 @@ from gcs.planning.modes import Mode
 from gcs.planning.orders import on_the_wire
 from gcs.planning.scenario import PAPER, Scenario, Step
 from gcs.station import Station, StationConfig
-from gcs.station.hosted import COMMAND_TIMEOUT_S, Handshake
 from gcs.station.observer import EventKind, NullObserver
-from gcs.station.swarm import KIND_WAIT_S, Swarm, VehicleKind
+from gcs.station.pilots import recognise
+from gcs.station.pilots.ardupilot import ArduPilot
+from gcs.station.pilots.handshake import COMMAND_TIMEOUT_S, Handshake
+from gcs.station.pilots.hosted import KIND_WAIT_S
+from gcs.station.pilots.px4 import Px4
+from gcs.station.swarm import OWN_RULE, Swarm
 from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, to_geodetic
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
@@ -59,14 +63,14 @@ def test_a_px4_or_ardupilot_heartbeat_without_a_state_is_a_stock_autopilot_after
     swarm.heard(autopilot_heartbeat(3, dialect.MAV_AUTOPILOT_GENERIC), 0.0)
     for sysid in (1, 2, 3):
         swarm.heard(local_position(sysid, 10.0, 20.0), 0.0)
-    assert swarm.new_kinds(KIND_WAIT_S - 0.1) == []
-    decided = swarm.new_kinds(KIND_WAIT_S)
+    assert recognise(swarm, KIND_WAIT_S - 0.1) == []
+    decided = recognise(swarm, KIND_WAIT_S)
     assert [(v.sysid, v.kind) for v in decided] == [
-        (1, VehicleKind.PX4),
-        (2, VehicleKind.ARDUPILOT),
+        (1, Px4.kind),
+        (2, ArduPilot.kind),
     ]
     assert swarm.vehicles[3].kind is None  # no stock autopilot: it waits for its state
-    assert swarm.new_kinds(KIND_WAIT_S + 1) == []  # each decided once
+    assert recognise(swarm, KIND_WAIT_S + 1) == []  # each decided once
 
 
 def test_a_state_makes_a_vehicle_own_rule_whatever_its_autopilot():
@@ -75,20 +79,20 @@ def test_a_state_makes_a_vehicle_own_rule_whatever_its_autopilot():
     swarm.heard(local_position(1, 1.0, 2.0), 0.0)
     state = dialect.MAVLink_formation_state_message(0, 0, 1.0, 2.0, 1.0, 2.0, 0)
     swarm.heard(from_system(state, 1), 0.5)
-    assert swarm.new_kinds(KIND_WAIT_S) == []
-    assert swarm.vehicles[1].kind == VehicleKind.OWN_RULE
+    assert recognise(swarm, KIND_WAIT_S) == []
+    assert swarm.vehicles[1].kind == OWN_RULE
 
 
 def test_a_stock_autopilot_needs_a_position_and_takes_one_from_global_position_int():
     swarm = Swarm()
     swarm.heard(autopilot_heartbeat(1, dialect.MAV_AUTOPILOT_PX4), 0.0)
-    assert swarm.new_kinds(KIND_WAIT_S) == []  # no position yet
+    assert recognise(swarm, KIND_WAIT_S) == []  # no position yet
     lat, lon, _ = to_geodetic(DEFAULT_ORIGIN, np.array(120.0), np.array(-80.0), np.array(0.0))
     msg = dialect.MAVLink_global_position_int_message(
         0, round(float(lat) * DEGREES_E7), round(float(lon) * DEGREES_E7), 0, 0, 0, 0, 0, 0
     )
     swarm.heard(from_system(msg, 1), 1.0)
-    (vehicle,) = swarm.new_kinds(KIND_WAIT_S)
+    (vehicle,) = recognise(swarm, KIND_WAIT_S)
     assert np.allclose(vehicle.reported, (120.0, -80.0), atol=0.02)  # 1e-7 degrees: 1.1 cm
 
 
@@ -96,7 +100,7 @@ def test_a_stock_autopilot_needs_a_position_and_takes_one_from_global_position_i
 
 
 def test_the_handshake_arms_then_sets_px4_offboard_and_retries_until_acknowledged():
-    handshake = Handshake(VehicleKind.PX4, 0.0)
+    handshake = Handshake(Px4.mode, 0.0)
     arm = handshake.due(1, 0.0)
     assert (arm.command, arm.param1) == (ARM, 1.0)
     assert handshake.due(1, 0.5) is None
@@ -112,7 +116,7 @@ def test_the_handshake_arms_then_sets_px4_offboard_and_retries_until_acknowledge
 
 
 def test_the_handshake_asks_again_for_the_mode_a_heartbeat_since_shows_it_left():
-    handshake = Handshake(VehicleKind.PX4, 0.0)
+    handshake = Handshake(Px4.mode, 0.0)
     handshake.acknowledged(ack(ARM, ACCEPTED), 0.0)
     handshake.acknowledged(ack(SET_MODE, ACCEPTED), 1.0)
     handshake.heartbeat(PX4_HOLD, 0.9, 1.1)  # sent before the switch
@@ -125,16 +129,16 @@ def test_the_handshake_asks_again_for_the_mode_a_heartbeat_since_shows_it_left()
 
 
 def test_the_handshake_sets_ardupilot_guided():
-    handshake = Handshake(VehicleKind.ARDUPILOT, 0.0)
+    handshake = Handshake(ArduPilot.mode, 0.0)
     handshake.acknowledged(ack(ARM, ACCEPTED), 0.1)
     assert handshake.due(1, 0.1).param2 == 4.0
 
 
 def test_a_refusal_or_silence_ends_the_handshake_with_a_sentence():
-    refused = Handshake(VehicleKind.PX4, 0.0)
+    refused = Handshake(Px4.mode, 0.0)
     refused.acknowledged(ack(ARM, DENIED), 0.1)
     assert refused.failure == "arming refused (MAV_RESULT_DENIED)" and not refused.done
-    silent = Handshake(VehicleKind.PX4, 0.0)
+    silent = Handshake(Px4.mode, 0.0)
     silent.acknowledged(ack(ARM, ACCEPTED), 0.0)
     assert silent.due(1, COMMAND_TIMEOUT_S) is not None
     assert silent.due(1, COMMAND_TIMEOUT_S + 0.1) is None
@@ -179,7 +183,7 @@ def test_plain_vehicles_alone_in_lockstep_end_where_the_batch_simulator_ends(fle
     runs = simulate_scenario(start, scenario, SimParams(rule), seed)
     assert [r.report.slots for r in results] == [run.report.slots for run in runs]
     assert all(r.report.reached and r.report.collisions == 0 for r in results)
-    models = np.array([station.host.vehicles[k + 1].model.position for k in range(n)])
+    models = np.array([station.pilots.of(k + 1).vehicles[k + 1].model.position for k in range(n)])
     assert np.abs(models - runs[-1].trajectory[-1]).max() <= 1e-9
     flown = np.array([v.position for v in vehicles])  # where the autopilots flew: the setpoints
     assert np.abs(flown - runs[-1].trajectory[-1]).max() < 1e-3
@@ -200,7 +204,7 @@ def test_a_mixed_swarm_in_real_time_flies_a_circle_and_a_line_without_collision(
     station = Station(hub, config)
     results = station.run(scenario)
     assert all(r.report.reached and r.report.collisions == 0 for r in results)
-    assert sorted(station.host.vehicles) == [2, 4, 6]
+    assert sorted(station.pilots.adopted) == [2, 4, 6]
 
 
 class Unarmable(PlainVehicle):
@@ -384,4 +388,4 @@ def test_a_hosted_vehicle_lost_and_back_is_hosted_anew_and_admitted_again(fleet,
     assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_KIND)] == [2, 4, 4]
     assert results[-1].vehicles == n and results[-1].report.reached
     assert all(r.report.collisions == 0 for r in results)
-    assert sorted(station.host.vehicles) == [2, 4]
+    assert sorted(station.pilots.adopted) == [2, 4]

@@ -19,7 +19,7 @@ from gcs.experiments.grid import grid_of, options, parse_axis
 from gcs.experiments.running import trial_seeds
 from gcs.experiments.sweep import trial
 from gcs.planning.modes import Mode
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 SWEEP = ["experiment", "sweep", "--vary", "sigma=0.5,2", "--vary", "vehicles=6,9"]
 SWEEP += ["--vary", "u-max=4", "--trials", "2", "--workers", "1"]
@@ -78,6 +78,7 @@ def test_a_points_figures_are_the_mean_and_spread_of_its_trials(swept):
         assert float(point["corrected"]) == pytest.approx(bounds.corrected_bound(10, sigma, 7, 120))
 
 
+@pytest.mark.process
 def test_a_trial_is_formation_simulate_at_the_trials_seed(swept):
     """Trial 1 at sigma = 2, 9 vehicles, U_max 4: `formation simulate` with the same options and
     the trial's seed gives the same figures, to the last digit."""
@@ -212,5 +213,5 @@ def test_sweep_options_are_refused_for_the_papers_experiments(capsys, tmp_path):
 
 
 def test_an_option_value_is_parsed_like_its_own_option():
-    with pytest.raises(FormationError, match="'1.5' is not a valid int"):
+    with pytest.raises(InputError, match="'1.5' is not a valid int"):
         parse_axis("vehicles=1.5")

@@ -14,8 +14,8 @@ import pytest
 from harness import from_system
 
 from gcs.cli import main
-from protocol.errors import FormationError
-from protocol.link import Received
+from protocol.errors import InputError
+from protocol.link import EVERYONE, Received
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import heartbeat, position_target
 from vehicle_sim.common import Arena
@@ -164,7 +164,7 @@ def test_its_report_is_its_exact_state_as_json():
     ],
 )
 def test_a_configuration_it_cannot_fly_is_refused(config):
-    with pytest.raises(FormationError):
+    with pytest.raises(InputError):
         VehicleConfig(**({"sysid": 1, "start": START} | config))
 
 
@@ -173,7 +173,7 @@ def test_a_configuration_it_cannot_fly_is_refused(config):
     [((5.0, 5.0), (0.0, 0.0)), ((0.0, 5.0), (5.0, 5.0)), ((-math.inf, 0.0), (1.0, 1.0))],
 )
 def test_an_empty_or_endless_arena_is_refused(low, high):
-    with pytest.raises(FormationError):
+    with pytest.raises(InputError):
         Arena(low, high)
 
 
@@ -956,7 +956,7 @@ def test_failsafe_timeouts_that_are_not_positive_and_finite_are_refused(option, 
     assert main(["vehicle", "--sysid=1", f"{option}={value}"]) == 2
     [line] = capsys.readouterr().err.splitlines()
     assert line.startswith(f"formation vehicle: error: {option} must be a finite number")
-    with pytest.raises(FormationError):
+    with pytest.raises(InputError):
         FailsafeTimes(**{option[2:].replace("-", "_") + "_s": float(value)})
 
 
@@ -982,15 +982,12 @@ class FakeLink:
     def clock(self) -> float:
         return self.now
 
-    def broadcast(self, msg) -> None:
-        self.sent.append((self.now, msg, None))
+    def send(self, msg, *, to) -> None:
+        self.sent.append((self.now, msg, None if to is EVERYONE else to))
 
-    def broadcast_together(self, messages) -> None:
+    def send_batch(self, messages, *, to) -> None:
         for msg in messages:
-            self.broadcast(msg)
-
-    def send(self, msg, *, addr) -> None:
-        self.sent.append((self.now, msg, addr))
+            self.send(msg, to=to)
 
     def poll(self, timeout: float) -> list[Received]:
         self.timeouts.append(timeout)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEGREES_E7, to_local
 from protocol.mavlink import TYPE_MASK_POSITION_YAW, MAVLinkMessage, dialect
 from protocol.messages import statustext
@@ -114,9 +114,9 @@ class PlainConfig(CommonConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if not (math.isfinite(self.max_speed) and self.max_speed > 0):
-            raise FormationError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
+            raise InputError(f"--max-speed must be a finite m/s > 0, got {self.max_speed}")
         if not (math.isfinite(self.setpoint_timeout_s) and self.setpoint_timeout_s > 0):
-            raise FormationError(
+            raise InputError(
                 f"--setpoint-timeout must be a finite number of seconds > 0, got "
                 f"{self.setpoint_timeout_s}"
             )

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from protocol.errors import FormationError, LinkError
+from protocol.errors import InputError, LinkError
 from protocol.mavlink import is_vehicle_sysid
 from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED, PlainConfig
 from vehicle_sim.common import CommonConfig
@@ -91,10 +91,10 @@ def plain_config(args: argparse.Namespace, sysid: int, start) -> PlainConfig:
 
 
 def kind_config(args: argparse.Namespace, sysid: int, start) -> CommonConfig:
-    """A plain autopilot's configuration with --plain, else the rule's (FormationError for a
+    """A plain autopilot's configuration with --plain, else the rule's (InputError for a
     plain vehicle's options without --plain)."""
     if not args.plain and (args.autopilot, args.max_speed) != (None, None):
-        raise FormationError("--autopilot and --max-speed are a plain vehicle's (--plain)")
+        raise InputError("--autopilot and --max-speed are a plain vehicle's (--plain)")
     return (plain_config if args.plain else vehicle_config)(args, sysid, start)
 
 
@@ -112,7 +112,7 @@ def _common(args: argparse.Namespace, sysid: int, start) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     if not is_vehicle_sysid(args.sysid):  # before the default start, which needs sysid points
-        raise FormationError(f"--sysid must be in 1..250, got {args.sysid}")
+        raise InputError(f"--sysid must be in 1..250, got {args.sysid}")
     start = (
         default_starts(args, range(args.sysid, args.sysid + 1))[0]
         if args.start is None
@@ -122,4 +122,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return run_vehicle(config, args.connect, args.signing_key, impairment=args.impair)
     except LinkError as exc:
-        raise FormationError(str(exc)) from None
+        raise InputError(str(exc)) from None

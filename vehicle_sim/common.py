@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, MM, Origin, to_geodetic
 from protocol.mavlink import (
     DEFAULT_TELEMETRY_RATE,
@@ -72,9 +72,9 @@ class Arena:
     def __post_init__(self) -> None:
         corners = (*self.low, *self.high)
         if not all(math.isfinite(v) for v in corners):
-            raise FormationError(f"arena corners must be finite, got {self.low} and {self.high}")
+            raise InputError(f"arena corners must be finite, got {self.low} and {self.high}")
         if not (self.low[0] < self.high[0] and self.low[1] < self.high[1]):
-            raise FormationError(f"arena: min {self.low} must be below max {self.high}")
+            raise InputError(f"arena: min {self.low} must be below max {self.high}")
 
     def contains(self, x: float, y: float) -> bool:
         return self.low[0] <= x <= self.high[0] and self.low[1] <= y <= self.high[1]
@@ -96,12 +96,12 @@ class CommonConfig:
 
     def __post_init__(self) -> None:
         if self.sysid not in VEHICLE_SYSIDS:
-            raise FormationError(f"vehicle system id must be in 1..250, got {self.sysid}")
+            raise InputError(f"vehicle system id must be in 1..250, got {self.sysid}")
         check_rate("telemetry rate", self.telemetry_rate)
         if not 0 <= self.network < MAX_NETWORKS:
-            raise FormationError(f"network must be in 0..{MAX_NETWORKS - 1}, got {self.network}")
+            raise InputError(f"network must be in 0..{MAX_NETWORKS - 1}, got {self.network}")
         if not self.arena.contains(*self.start):
-            raise FormationError(f"start {self.start} is outside the arena")
+            raise InputError(f"start {self.start} is outside the arena")
 
     @property
     def vehicle_id(self) -> int:
@@ -110,9 +110,9 @@ class CommonConfig:
 
 
 def check_rate(name: str, value: float) -> None:
-    """FormationError unless value is a finite rate > 0 Hz."""
+    """InputError unless value is a finite rate > 0 Hz."""
     if not (math.isfinite(value) and value > 0):
-        raise FormationError(f"{name} must be > 0 Hz, got {value}")
+        raise InputError(f"{name} must be > 0 Hz, got {value}")
 
 
 def setpoint_problem(msg: MAVLinkMessage, arena: Arena) -> str | None:

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.mavlink import dialect
 
 GCS_TIMEOUT_S = 3.0
@@ -41,9 +41,7 @@ class FailsafeTimes:
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise FormationError(
-                    f"{option} must be a finite number of seconds > 0, got {value}"
-                )
+                raise InputError(f"{option} must be a finite number of seconds > 0, got {value}")
 
 
 class Hold(Enum):

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 from typing import TextIO
 
 from protocol.address import SockAddr
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.impair import Impairment
-from protocol.link import Link, Received
+from protocol.link import EVERYONE, Link, Received
 from protocol.mavlink import HEARTBEAT_PERIOD_S, MAVLinkMessage
 from protocol.timers import Timer
 from vehicle_sim.common import CommonConfig, CommonVehicle, Reply
@@ -48,20 +48,20 @@ class Member:
     """Where the tick whose decision is owed came from: the answer goes back there."""
 
     def broadcast(self, messages: list[MAVLinkMessage]) -> None:
-        self.link.broadcast_together(messages)
+        self.link.send_batch(messages, to=EVERYONE)
 
     def handle_until_ticked(self, clock: Callable[[], float]) -> None:
         """Hand the waiting frames to the vehicle in order, up to a tick that owes a decision."""
         while self.frames and not _owes(self.vehicle):
             frame = self.frames.popleft()
             for reply in self.vehicle.handle(frame.msg, clock()):
-                self.link.send(reply, addr=frame.peer)
+                self.link.send(reply, to=frame.peer)
             self.answer_to = frame.peer
 
 
 class Fleet:
     """The vehicles on their links and the clocks they share: once a second and, in real time,
-    the step: the slot, or a plain autopilot's control period (FormationError unless all step on
+    the step: the slot, or a plain autopilot's control period (InputError unless all step on
     one clock: lockstep, or the same period)."""
 
     def __init__(
@@ -69,7 +69,7 @@ class Fleet:
     ) -> None:
         periods = {v.step_period for v in vehicles}
         if len(periods) != 1:
-            raise FormationError(f"a fleet keeps one clock, got slot periods {periods}")
+            raise InputError(f"a fleet keeps one clock, got slot periods {periods}")
         (self.period,) = periods
         """The slot period in real time; None in lockstep (a tick asks for each decision)."""
         self.vehicles = list(vehicles)
@@ -117,7 +117,7 @@ class Fleet:
             owing = [m for m in waiting if _owes(m.vehicle)]
             decided = decide_together([m.vehicle for m in owing], clock())
             for member, state in zip(owing, decided, strict=True):
-                member.link.send(state, addr=member.answer_to)
+                member.link.send(state, to=member.answer_to)
             waiting = [m for m in waiting if m.frames]
 
     def watch(self, now: float) -> None:

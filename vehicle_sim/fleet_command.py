@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from protocol.errors import FormationError, LinkError
+from protocol.errors import InputError, LinkError
 from protocol.mavlink import is_vehicle_sysid
 from vehicle_sim.command import add_flight_options, kind_config
 from vehicle_sim.fleet import run_fleet
@@ -51,14 +51,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def fleet_sysids(first: int, count: int) -> range:
-    """The system ids first..first + count - 1; FormationError unless all are vehicles'."""
+    """The system ids first..first + count - 1; InputError unless all are vehicles'."""
     if count < 1:
-        raise FormationError(f"--count must be at least 1, got {count}")
+        raise InputError(f"--count must be at least 1, got {count}")
     if not is_vehicle_sysid(first):
-        raise FormationError(f"--first-sysid must be in 1..250, got {first}")
+        raise InputError(f"--first-sysid must be in 1..250, got {first}")
     last = first + count - 1
     if not is_vehicle_sysid(last):
-        raise FormationError(
+        raise InputError(
             f"--count {count} from --first-sysid {first} runs past system id 250 (to {last})"
         )
     return range(first, last + 1)
@@ -66,10 +66,10 @@ def fleet_sysids(first: int, count: int) -> range:
 
 def each(option: str, values: list | None, count: int, default: object) -> list:
     """An option given for every vehicle: default for all when not given, one value for all, or
-    one per vehicle in turn (FormationError for another number of them)."""
+    one per vehicle in turn (InputError for another number of them)."""
     values = [default] if values is None else values
     if len(values) not in (1, count):
-        raise FormationError(f"{option} given {len(values)} times for {count} vehicles")
+        raise InputError(f"{option} given {len(values)} times for {count} vehicles")
     return values * count if len(values) == 1 else values
 
 
@@ -79,11 +79,11 @@ def run(args: argparse.Namespace) -> int:
     if args.start is None:  # vehicle K at point K, as `formation vehicle`
         starts = default_starts(args, sysids)
     elif len(args.start) != len(sysids):
-        raise FormationError(f"--start given {len(args.start)} times for {len(sysids)} vehicles")
+        raise InputError(f"--start given {len(args.start)} times for {len(sysids)} vehicles")
     else:
         starts = args.start
     configs = [kind_config(args, s, start) for s, start in zip(sysids, starts, strict=True)]
     try:
         return run_fleet(configs, connects, args.signing_key, impairment=args.impair)
     except LinkError as exc:
-        raise FormationError(str(exc)) from None
+        raise InputError(str(exc)) from None

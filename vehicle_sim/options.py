@@ -1,17 +1,18 @@
-"""Command-line options of a simulated vehicle, shared with the ground station's commands: the
-follower rule's parameters, points, signing, the clocks, the telemetry rate, the swarm's size
-and arena, the link's impairment, the failsafe's timeouts, the geodetic origin and the plain
-autopilot's."""
+"""Command-line options of a simulated vehicle, shared with the ground station's commands (each
+declared here once): the follower rule's parameters, points, signing, the clocks, the seed, the
+telemetry rate, the swarm's size and arena, the link's impairment, the failsafe's timeouts, the
+geodetic origin and the plain autopilot's; and `SwarmOptions`, what a station and its vehicles
+agree on, parsed once, which writes a vehicle process's share of its command line."""
 
 from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, parse_origin
 from protocol.impair import Impairment, parse_impairment
 from protocol.mavlink import (
@@ -57,7 +58,7 @@ def impairment(text: str) -> Impairment:
     """An --impair value: loss=P,delay=S,jitter=S,seed=K (any subset)."""
     try:
         return parse_impairment(text)
-    except FormationError as exc:
+    except InputError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
@@ -65,7 +66,7 @@ def origin(text: str) -> Origin:
     """An --origin value: LAT,LON[,ALT] (degrees, metres above mean sea level)."""
     try:
         return parse_origin(text)
-    except FormationError as exc:
+    except InputError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
@@ -160,9 +161,14 @@ def add_process_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_seed_option(parser: argparse.ArgumentParser, what: str | None = None) -> None:
+    """--seed K (default 0); `what`: the help, what it seeds."""
+    parser.add_argument("--seed", type=int, default=0, metavar="K", help=what)
+
+
 def add_vehicle_options(parser: argparse.ArgumentParser) -> None:
     """The seed (start positions and noise) and the telemetry rate of simulated vehicles."""
-    parser.add_argument("--seed", type=int, default=0, metavar="K", help="start and noise seed")
+    add_seed_option(parser, "start and noise seed")
     parser.add_argument(
         "--telemetry-rate",
         type=float,
@@ -179,10 +185,10 @@ def telemetry_rate_for(n: int) -> float:
 
 
 def telemetry_rate(args: argparse.Namespace, n: int) -> float:
-    """--telemetry-rate, else the default for a swarm of n (FormationError unless > 0)."""
+    """--telemetry-rate, else the default for a swarm of n (InputError unless > 0)."""
     rate = telemetry_rate_for(n) if args.telemetry_rate is None else args.telemetry_rate
     if not (math.isfinite(rate) and rate > 0):
-        raise FormationError(f"--telemetry-rate must be > 0, got {rate}")
+        raise InputError(f"--telemetry-rate must be > 0, got {rate}")
     return rate
 
 
@@ -194,15 +200,26 @@ def swarm_frame_rate(n: int, slot_rate: float, telemetry_hz: float | None = None
     return n * (slot_rate + len(TELEMETRY_IDS) * rate + beat)
 
 
+def add_size_option(parser: argparse.ArgumentParser, default: int | None, what: str) -> None:
+    """--vehicles N, the swarm's size (default: `default`; `what`: the help)."""
+    parser.add_argument("--vehicles", type=int, default=default, metavar="N", help=what)
+
+
+def size_at_least(n: int, least: int) -> int:
+    """n, the swarm's size (--vehicles), or an InputError below `least`: a lone vehicle or plan
+    may be of 1, a station's swarm is of at least 2."""
+    if n < least:
+        raise InputError(f"--vehicles must be at least {least}, got {n}")
+    return n
+
+
 def add_swarm_options(parser: argparse.ArgumentParser) -> None:
     """--vehicles, the swarm a vehicle flies in, and the arena, by default the paper's scaled to
     the swarm (`vehicle_sim.paper.arena_for`)."""
-    parser.add_argument(
-        "--vehicles",
-        type=int,
-        default=paper.VEHICLES,
-        metavar="N",
-        help="the swarm's size: the arena and the default start square are the paper's scaled "
+    add_size_option(
+        parser,
+        paper.VEHICLES,
+        "the swarm's size: the arena and the default start square are the paper's scaled "
         f"to N vehicles, the telemetry rate at most {SWARM_TELEMETRY_RATE:g} / N "
         f"(default {paper.VEHICLES})",
     )
@@ -218,10 +235,8 @@ def add_swarm_options(parser: argparse.ArgumentParser) -> None:
 
 
 def swarm_size(args: argparse.Namespace) -> int:
-    """--vehicles (FormationError below 1)."""
-    if args.vehicles < 1:
-        raise FormationError(f"--vehicles must be at least 1, got {args.vehicles}")
-    return args.vehicles
+    """--vehicles (InputError below 1)."""
+    return size_at_least(args.vehicles, 1)
 
 
 def arena(args: argparse.Namespace) -> Arena:
@@ -261,7 +276,7 @@ def add_failsafe_options(parser: argparse.ArgumentParser) -> None:
 
 
 def failsafe_times(args: argparse.Namespace) -> FailsafeTimes:
-    """The FailsafeTimes the failsafe options describe (FormationError on nonsense)."""
+    """The FailsafeTimes the failsafe options describe (InputError on nonsense)."""
     return FailsafeTimes(args.gcs_timeout, args.land_after, args.setpoint_timeout)
 
 
@@ -301,7 +316,7 @@ def add_rule_options(parser: argparse.ArgumentParser) -> None:
 
 
 def rule_params(args: argparse.Namespace) -> RuleParams:
-    """The RuleParams the rule options describe (FormationError on nonsense)."""
+    """The RuleParams the rule options describe (InputError on nonsense)."""
     return RuleParams(
         radius=args.radius,
         rings=args.rings if args.bits is None else round(2**args.bits),
@@ -328,3 +343,53 @@ def rule_arguments(rule: RuleParams) -> list[str]:
         elif value:
             arguments.append(option)
     return arguments
+
+
+@dataclass(frozen=True)
+class SwarmOptions:
+    """What a ground station and every vehicle of its swarm agree on, parsed once: the swarm's
+    size, the seed (start positions and sensing noise), the follower rule, the clocks (lockstep,
+    else real time at slot_rate), the geodetic origin of local (0, 0), the signing key, and the
+    impairment of the station's link."""
+
+    size: int
+    seed: int = 0
+    rule: RuleParams = field(default_factory=RuleParams)
+    lockstep: bool = False
+    slot_rate: float = DEFAULT_SLOT_RATE
+    origin: Origin = DEFAULT_ORIGIN
+    signing_key: bytes | None = None
+    impairment: Impairment | None = None
+
+    @classmethod
+    def parsed(cls, args: argparse.Namespace, size: int) -> SwarmOptions:
+        """The options of `add_process_options`, `add_rule_options`, --seed and --origin, for a
+        swarm of `size` (InputError on nonsense)."""
+        return cls(
+            size=size,
+            seed=args.seed,
+            rule=rule_params(args),
+            lockstep=args.lockstep,
+            slot_rate=args.slot_rate,
+            origin=args.origin,
+            signing_key=args.signing_key,
+            impairment=args.impair,
+        )
+
+    def vehicle_arguments(self) -> list[str]:
+        """The command-line options that give a vehicle process of this swarm these options; not
+        the impairment, which is the station's link's (every datagram to or from a vehicle
+        crosses it)."""
+        origin = self.origin
+        arguments = [
+            f"--vehicles={self.size}",
+            f"--seed={self.seed}",
+            f"--slot-rate={self.slot_rate!r}",
+            f"--origin={origin.latitude!r},{origin.longitude!r},{origin.altitude!r}",
+            *rule_arguments(self.rule),
+        ]
+        if self.lockstep:
+            arguments.append("--lockstep")
+        if self.signing_key is not None:
+            arguments.append(f"--signing-key={self.signing_key.hex()}")
+        return arguments

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 VEHICLES = 15
 AREA = 28800.0
@@ -72,6 +72,4 @@ def random_start(
         candidate = rng.uniform(0.0, side, size=2)
         if len(points) == 0 or np.min(np.hypot(*(points - candidate).T)) >= separation:
             points = np.vstack([points, candidate])
-    raise FormationError(
-        f"cannot place {n} vehicles {separation} m apart in a {side} x {side} area"
-    )
+    raise InputError(f"cannot place {n} vehicles {separation} m apart in a {side} x {side} area")

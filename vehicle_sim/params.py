@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -57,10 +57,10 @@ class RuleParams:
         ]
         for value in (getattr(self, f.name) for f in fields(self)):
             if not math.isfinite(value):
-                raise FormationError(f"rule parameters must be finite, got {value}")
+                raise InputError(f"rule parameters must be finite, got {value}")
         for ok, message in checks:
             if not ok:
-                raise FormationError(message)
+                raise InputError(message)
 
     @property
     def ring_width(self) -> float:

@@ -21,7 +21,7 @@ from collections.abc import Callable, Iterator
 from typing import TextIO
 
 from protocol.impair import Impairment
-from protocol.link import Link
+from protocol.link import EVERYONE, Link
 from protocol.mavlink import HEARTBEAT_PERIOD_S, VEHICLE_COMPID
 from protocol.timers import Timer
 from vehicle_sim.autopilot import PlainConfig, PlainVehicle
@@ -88,7 +88,7 @@ def serve(
     beat, telemetry = Timer(now + HEARTBEAT_PERIOD_S), Timer(now)
     step = Timer(now + (vehicle.step_period or 0.0))
     for msg in vehicle.announce(now):
-        link.broadcast(msg)
+        link.send(msg, to=EVERYONE)
     while running():
         now = clock()
         due = vehicle.beat_messages(now) if beat.due(now, HEARTBEAT_PERIOD_S) else []
@@ -96,7 +96,7 @@ def serve(
             due += vehicle.telemetry_messages(now)
         if step.due(now, vehicle.step_period):
             due += vehicle.step(now)
-        link.broadcast_together(due)
+        link.send_batch(due, to=EVERYONE)
         deadlines = [beat.next]
         for timer, period in ((telemetry, vehicle.telemetry_period), (step, vehicle.step_period)):
             if period is not None:
@@ -104,10 +104,10 @@ def serve(
         wait = min(max(min(deadlines) - clock(), 0.0), MAX_WAIT_S)
         for received in link.poll(wait):
             for reply in vehicle.receive(received.msg, clock()):
-                link.send(reply, addr=received.peer)
+                link.send(reply, to=received.peer)
         # After the frames: those that queued up while this process was stalled still count.
         for told in vehicle.watchdog(clock()):
-            link.broadcast(told)
+            link.send(told, to=EVERYONE)
 
 
 def report_line(vehicle: CommonVehicle, link: Link) -> str:

@@ -18,8 +18,9 @@ from gcs.experiments import EXPERIMENTS, sweep
 from gcs.experiments.grid import EXAMPLE, Grid, grid_of, options
 from gcs.experiments.output import prepare, write_outputs
 from gcs.experiments.running import Config, TrialRunner
-from gcs.planning.modes import MODES
-from protocol.errors import FormationError
+from gcs.options import add_formation_option, add_mode_option
+from protocol.errors import InputError
+from vehicle_sim.options import add_seed_option
 
 DEFAULT_ROOT = Path("out/experiments")
 SWEEP_ONLY = ("vary", "formation", "mode")
@@ -37,7 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="trials per case (cost-comparison, default 200) or per point (bias, default 20; "
         f"sweep, default {sweep.FULL_TRIALS})",
     )
-    parser.add_argument("--seed", type=int, default=0, metavar="K", help="base seed (default 0)")
+    add_seed_option(parser, "base seed (default 0)")
     parser.add_argument(
         "--out", metavar="DIR", help=f"output directory (default {DEFAULT_ROOT}/NAME)"
     )
@@ -68,30 +69,30 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"an option and its values, a list or FIRST:LAST:COUNT ({EXAMPLE}); NAME is one of "
         f"{', '.join(options())}",
     )
-    group.add_argument("--formation", metavar="SHAPE|FILE", help="the formation (default square)")
-    group.add_argument("--mode", choices=MODES, help="the mode (default center)")
+    add_formation_option(group, None, "the formation (default square)")
+    add_mode_option(group, None, "the mode (default center)")
     return parser
 
 
 def config_from(args: argparse.Namespace) -> Config:
-    """The run's settings, or a FormationError for nonsense."""
+    """The run's settings, or an InputError for nonsense."""
     if args.trials is not None:
         if args.name == "illustration":
-            raise FormationError("the illustration is one scenario; --trials does not apply")
+            raise InputError("the illustration is one scenario; --trials does not apply")
         if args.trials < 1:
-            raise FormationError(f"--trials must be at least 1, got {args.trials}")
+            raise InputError(f"--trials must be at least 1, got {args.trials}")
     if args.seed < 0:
-        raise FormationError(f"--seed must be >= 0, got {args.seed}")
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
     if args.workers is not None:
         if args.cluster is not None:
-            raise FormationError("--workers is for local runs; a --cluster has its own workers")
+            raise InputError("--workers is for local runs; a --cluster has its own workers")
         if args.workers < 1:
-            raise FormationError(f"--workers must be at least 1, got {args.workers}")
+            raise InputError(f"--workers must be at least 1, got {args.workers}")
     given = [f"--{name}" for name in SWEEP_ONLY if getattr(args, name) is not None]
     if args.name != "sweep" and given:
-        raise FormationError(f"{', '.join(given)}: for `formation experiment sweep` only")
+        raise InputError(f"{', '.join(given)}: for `formation experiment sweep` only")
     if args.name == "sweep" and args.resense:
-        raise FormationError("--resense is the bias experiment's; a sweep can vary latch=yes,no")
+        raise InputError("--resense is the bias experiment's; a sweep can vary latch=yes,no")
     return Config(args.seed, args.trials, args.quick, args.resense)
 
 

@@ -9,28 +9,44 @@ import math
 import sys
 
 from gcs.commands.event_lines import EventLines, ProgressLines
-from gcs.commands.options import add_area_option, add_sim_options, area_of, sim_params
 from gcs.commands.results import results_json, results_table
 from gcs.live.options import add_live_option, live_observer
-from gcs.planning.modes import MODES, Mode
+from gcs.options import (
+    SHAPE_OR_FILE,
+    add_area_option,
+    add_d0_option,
+    add_formation_option,
+    add_operator_options,
+    add_sim_options,
+    area_of,
+    station_sim,
+)
 from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
-from protocol.errors import FormationError, LinkError
-from protocol.geodetic import DEFAULT_ORIGIN
+from protocol.errors import InputError, LinkError
 from protocol.link import receive_buffer_for
 from protocol.mavlink import LOST_AFTER_S
 from protocol.networks import Networks, check_room
 from vehicle_sim import paper
-from vehicle_sim.options import add_origin_option, add_process_options, point, swarm_frame_rate
+from vehicle_sim.options import (
+    SwarmOptions,
+    add_origin_option,
+    add_process_options,
+    add_seed_option,
+    add_size_option,
+    size_at_least,
+    swarm_frame_rate,
+)
 
 DEFAULT_LISTEN = "udpin:127.0.0.1:14550"
 
 
 def add_station_options(parser: argparse.ArgumentParser) -> None:
     """What to fly and how: shared by `gcs` and `launch`."""
+    add_size_option(parser, None, "how many vehicles fly (default: the scenario's)")
     parser.add_argument(
         "--scenario",
         metavar="paper|FILE",
@@ -71,43 +87,45 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
         help="the MCAP recording of every frame (default logs/formation-DATE-TIME.mcap)",
     )
     parser.add_argument("--no-log", action="store_true", help="record nothing")
+    add_origin_option(parser)
     add_process_options(parser)
     add_sim_options(parser, batch=False)
     add_live_option(parser)
 
 
-def station_config(args: argparse.Namespace, vehicles: int, wait_s: float | None) -> StationConfig:
+def station_config(
+    swarm: SwarmOptions, args: argparse.Namespace, wait_s: float | None
+) -> StationConfig:
+    """The station flying `swarm` as the station options describe (InputError on nonsense)."""
     for name in ("lost_after", "slot_rate"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
-            raise FormationError(f"--{name.replace('_', '-')} must be > 0, got {value}")
+            raise InputError(f"--{name.replace('_', '-')} must be > 0, got {value}")
     if not (math.isfinite(args.admit_after) and args.admit_after >= 0):
-        raise FormationError(f"--admit-after must be >= 0, got {args.admit_after}")
-    if args.min_vehicles is not None and not 2 <= args.min_vehicles <= vehicles:
-        raise FormationError(
-            f"--min-vehicles must be between 2 and the {vehicles} vehicles, got {args.min_vehicles}"
+        raise InputError(f"--admit-after must be >= 0, got {args.admit_after}")
+    if args.min_vehicles is not None and not 2 <= args.min_vehicles <= swarm.size:
+        raise InputError(
+            f"--min-vehicles must be between 2 and the {swarm.size} vehicles, "
+            f"got {args.min_vehicles}"
         )
     return StationConfig(
-        vehicles=vehicles,
-        sim=sim_params(args),
-        lockstep=args.lockstep,
-        slot_rate=args.slot_rate,
+        vehicles=swarm.size,
+        sim=station_sim(args, swarm.rule),
+        lockstep=swarm.lockstep,
+        slot_rate=swarm.slot_rate,
         lost_after_s=args.lost_after,
         wait_s=wait_s,
         on_loss=LossPolicy(args.on_loss),
         min_vehicles=args.min_vehicles,
         admit_after_s=args.admit_after,
-        seed=getattr(args, "seed", 0),
-        origin=getattr(args, "origin", DEFAULT_ORIGIN),
+        seed=swarm.seed,
+        origin=swarm.origin,
     )
 
 
 def vehicle_count(vehicles: int | None, default: int) -> int:
-    """--vehicles, else the default; FormationError below 2."""
-    n = default if vehicles is None else vehicles
-    if n < 2:
-        raise FormationError(f"--vehicles must be at least 2, got {n}")
-    return n
+    """--vehicles, else the default; InputError below 2, a station's smallest swarm."""
+    return size_at_least(default if vehicles is None else vehicles, 2)
 
 
 def named_scenario(name: str | None, vehicles: int | None) -> Scenario:
@@ -119,7 +137,7 @@ def named_scenario(name: str | None, vehicles: int | None) -> Scenario:
     return dataclasses.replace(scenario, vehicles=vehicle_count(vehicles, scenario.vehicles))
 
 
-def open_recorder(args: argparse.Namespace, link: str) -> Recorder | None:
+def open_recorder(args: argparse.Namespace, swarm: SwarmOptions, link: str) -> Recorder | None:
     """The run's recorder (None with --no-log); it finishes the file on SIGINT and SIGTERM."""
     if args.no_log:
         return None
@@ -127,9 +145,9 @@ def open_recorder(args: argparse.Namespace, link: str) -> Recorder | None:
     recorder = Recorder(
         args.log or log_path(),
         parameters=parameters,
-        seed=getattr(args, "seed", None),
+        seed=swarm.seed,
         link=link,
-        origin=getattr(args, "origin", DEFAULT_ORIGIN),
+        origin=swarm.origin,
     )
     finish_on_signals(recorder)
     return recorder
@@ -155,21 +173,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"udpin:HOST:PORT to listen on (port 0: any free port; default {DEFAULT_LISTEN}); "
         "repeated, one MAVLink network each, up to 250 vehicles a network",
     )
-    parser.add_argument("--vehicles", type=int, metavar="N", help="default: the scenario's")
-    parser.add_argument(
-        "--formation",
-        metavar="SHAPE|FILE",
-        help="fly one conversion to this formation instead of a scenario",
+    add_formation_option(
+        parser, None, f"fly one conversion to this formation instead of a scenario: {SHAPE_OR_FILE}"
     )
-    parser.add_argument("--mode", choices=MODES, default=Mode.CENTER, help="with --formation")
-    parser.add_argument("--center", type=point, metavar="X,Y", help="with --formation")
-    parser.add_argument("--leader", type=int, metavar="I", help="with --formation: robot index")
-    parser.add_argument("--d0", type=float, help="with --formation: approach threshold (eq 67)")
+    add_operator_options(parser, "with --formation: ")
+    add_d0_option(parser, "with --formation: ")
     add_area_option(parser)
-    parser.add_argument(
-        "--seed", type=int, default=0, metavar="K", help="noise seed of the hosted vehicles' rule"
-    )
-    add_origin_option(parser)
+    add_seed_option(parser, "noise seed of the hosted vehicles' rule")
     parser.add_argument(
         "--wait", type=float, metavar="S", help="give up if the vehicles are not ready by then"
     )
@@ -184,7 +194,7 @@ def scenario_of(args: argparse.Namespace) -> Scenario:
     if args.formation is None:
         return named_scenario(args.scenario, args.vehicles)
     if args.scenario is not None:
-        raise FormationError("give --scenario or --formation, not both")
+        raise InputError("give --scenario or --formation, not both")
     center = None if args.center is None else (float(args.center[0]), float(args.center[1]))
     step = Step(args.formation, args.mode, center, args.leader, args.d0)
     n = vehicle_count(args.vehicles, paper.VEHICLES)
@@ -193,7 +203,8 @@ def scenario_of(args: argparse.Namespace) -> Scenario:
 
 def run(args: argparse.Namespace) -> int:
     scenario = scenario_of(args)
-    config = station_config(args, scenario.vehicles, args.wait)
+    swarm = SwarmOptions.parsed(args, scenario.vehicles)
+    config = station_config(swarm, args, args.wait)
     live = live_observer(args)
     listens = args.listen or [DEFAULT_LISTEN]
     check_room(config.vehicles, len(listens))
@@ -201,12 +212,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         networks = Networks.open(
             listens,
-            signing_key=args.signing_key,
-            impairment=args.impair,
-            receive_buffer=receive_buffer_for(swarm_frame_rate(per_network, config.slot_rate)),
+            signing_key=swarm.signing_key,
+            impairment=swarm.impairment,
+            receive_buffer=receive_buffer_for(swarm_frame_rate(per_network, swarm.slot_rate)),
         )
     except LinkError as exc:
-        raise FormationError(str(exc)) from None
+        raise InputError(str(exc)) from None
     addresses = []
     for link in networks.links:
         host, port = link.local_address[:2]
@@ -215,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
         granted = link.receive_buffer_bytes
         print(f"formation gcs: {named}receive buffer {granted} bytes", file=sys.stderr)
         print(f"formation gcs: {named}listening on {addresses[-1]}", file=sys.stderr, flush=True)
-    recorder = open_recorder(args, " ".join(addresses))
+    recorder = open_recorder(args, swarm, " ".join(addresses))
     shown = EventLines(sys.stderr) if args.events else ProgressLines(sys.stderr, "formation gcs")
     observer = observers(recorder, live, shown)
     station = Station(networks, config, observer)

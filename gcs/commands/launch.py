@@ -18,10 +18,10 @@ from gcs.commands.gcs import (
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.live.options import live_observer
 from gcs.station import StationError
-from protocol.errors import FormationError, LinkError
+from protocol.errors import InputError, LinkError
 from vehicle_sim.options import (
+    SwarmOptions,
     add_autopilot_options,
-    add_origin_option,
     add_vehicle_options,
     telemetry_rate,
 )
@@ -31,7 +31,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "launch", help="run the ground station and N vehicle processes on this machine"
     )
-    parser.add_argument("--vehicles", type=int, metavar="N", help="default: the scenario's")
     parser.add_argument(
         "--per-process",
         type=int,
@@ -56,19 +55,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     add_autopilot_options(plain, "U_max x slot rate, the speed the hosted rule needs")
     add_vehicle_options(parser)
-    add_origin_option(parser)
     add_station_options(parser)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     scenario = named_scenario(args.scenario, args.vehicles)
+    swarm = SwarmOptions.parsed(args, scenario.vehicles)
     config = LaunchConfig(
-        station=station_config(args, scenario.vehicles, GATHER_TIMEOUT_S),
-        seed=args.seed,
-        telemetry_rate=telemetry_rate(args, scenario.vehicles),
-        signing_key=args.signing_key,
-        impairment=args.impair,
+        station=station_config(swarm, args, GATHER_TIMEOUT_S),
+        seed=swarm.seed,
+        telemetry_rate=telemetry_rate(args, swarm.size),
+        signing_key=swarm.signing_key,
+        impairment=swarm.impairment,
         per_process=args.per_process,
         plain=args.plain,
         autopilot=args.autopilot,
@@ -76,12 +75,12 @@ def run(args: argparse.Namespace) -> int:
         networks=args.networks,
     )
     live = live_observer(args)
-    recorder = open_recorder(args, "udpin:127.0.0.1 (launcher)")
+    recorder = open_recorder(args, swarm, "udpin:127.0.0.1 (launcher)")
     observer = observers(recorder, live, ProgressLines(sys.stderr, "formation launch"))
     try:
         results = launch(scenario, config, observer)
     except LinkError as exc:
-        raise FormationError(str(exc)) from None
+        raise InputError(str(exc)) from None
     except StationError as exc:
         print(f"formation launch: error: {exc}", file=sys.stderr)
         return 1

@@ -5,31 +5,18 @@ from __future__ import annotations
 import argparse
 import json
 
-from gcs.commands.options import add_formation_options, formation_and_start
+from gcs.options import add_conversion_options, add_scene_options, formation_and_start
 from gcs.output.tables import format_table
-from gcs.planning.formations import TREES, Tree
 from gcs.planning.plan import Plan, plan_conversion
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("plan", help="compute the arrangement for a formation")
-    add_formation_options(parser)
+    add_scene_options(parser)
     add_conversion_options(parser)
     parser.add_argument("--json", action="store_true", help="print the plan as JSON")
     parser.add_argument("--plot", metavar="PNG", help="draw start points, slots and assignment")
     return parser
-
-
-def add_conversion_options(parser: argparse.ArgumentParser) -> None:
-    """How the conversion is flown beyond its formation and mode: d0 and the reference tree."""
-    parser.add_argument("--d0", type=float, help="approach threshold for a far center (eq 67)")
-    parser.add_argument(
-        "--tree",
-        choices=[str(tree) for tree in TREES],
-        default=str(Tree.STAR),
-        help="leader mode: every follower follows the leader (star, the default) or the nearest "
-        "slot closer to the leader (paper)",
-    )
 
 
 def run(args: argparse.Namespace) -> int:

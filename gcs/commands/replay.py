@@ -11,7 +11,7 @@ from gcs.live.options import add_live_option, start_live
 from gcs.recording import export
 from gcs.recording.reader import bounds, read_recording, window
 from gcs.recording.summary import overlapping, phases, summary
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 def _seconds(text: str) -> float:
@@ -80,11 +80,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     if args.start is not None and args.end is not None and args.start > args.end:
-        raise FormationError(f"--from {args.start:g} is after --to {args.end:g}")
+        raise InputError(f"--from {args.start:g} is after --to {args.end:g}")
     if args.speed is not None and not (args.udp or args.live):
-        raise FormationError("--speed only applies to --udp or --live")
+        raise InputError("--speed only applies to --udp or --live")
     if args.udp and args.live:
-        raise FormationError("give --udp or --live, not both")
+        raise InputError("give --udp or --live, not both")
     recording = read_recording(args.file)
     for problem in recording.problems:
         print(

@@ -5,21 +5,21 @@ from __future__ import annotations
 import argparse
 import json
 
-from gcs.commands.options import (
-    add_formation_options,
+from gcs.evaluation.batch_simulator import simulate_conversion
+from gcs.evaluation.report import REPORT_NAMES, conversion_figures
+from gcs.options import (
+    add_conversion_options,
+    add_scene_options,
     add_sim_options,
     formation_and_start,
     sim_params,
 )
-from gcs.commands.plan import add_conversion_options
-from gcs.evaluation.batch_simulator import simulate_conversion
-from gcs.evaluation.report import REPORT_NAMES, conversion_figures
 from gcs.output.tables import format_table
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("simulate", help="simulate one conversion in-process")
-    add_formation_options(parser)
+    add_scene_options(parser)
     add_conversion_options(parser)
     add_sim_options(parser)
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object")

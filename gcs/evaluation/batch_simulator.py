@@ -14,11 +14,12 @@ from statistics import NormalDist
 import numpy as np
 
 from gcs.evaluation.neighbours import neighbours, sensing_radius
+from gcs.evaluation.phase_end import PhaseEnd
 from gcs.evaluation.report import PhaseReport, PhaseTally, SimParams
 from gcs.planning.formations import Formation, Tree
 from gcs.planning.modes import Mode
 from gcs.planning.orders import Orders, goals, on_the_wire, orders_for
-from gcs.planning.plan import Phase, approached
+from gcs.planning.plan import Phase
 from gcs.planning.scenario import Scenario, Step, phases_of
 from vehicle_sim import noise
 from vehicle_sim.follower_rule import Neighbours, forgotten, holds, slot_moves
@@ -204,23 +205,15 @@ def run_phase(
     tally = PhaseTally.start(len(positions))
     state = SlotState(np.array(positions, dtype=float), tally, received)
     trajectory = [state.positions]
-    calm = 0
-    for slot in range(first_slot, first_slot + params.max_slots):
-        settled = step(state, orders, slot, seed, params)
-        there = approached(phase, on_the_wire(state.positions), params.rule.ring_width)
-        calm = calm + 1 if settled or there else 0
+    end = PhaseEnd(phase, params)
+    while not end.ended:
+        settled = step(state, orders, first_slot + end.slots, seed, params)
+        end = end.after(settled, on_the_wire(state.positions))
         trajectory.append(state.positions)
-        if calm >= params.hold:
-            break
     final = state.positions
     final_goals = goals(orders, final)
     report = state.tally.report(
-        phase.name,
-        phase.estimated_cost,
-        final,
-        final_goals,
-        len(trajectory) - 1,
-        calm >= params.hold,
+        phase.name, phase.estimated_cost, final, final_goals, end.slots, end.reached
     )
     return PhaseRun(phase, report, np.array(trajectory), orders, final_goals, state.received)
 

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 FloatOrArray = float | NDArray[np.float64]
 
@@ -50,22 +50,22 @@ _RULES: dict[str, tuple[Callable[[NDArray[np.float64]], NDArray[np.bool_]], str]
 
 
 def _checked(**params: ArrayLike) -> list[NDArray[np.float64]]:
-    """The parameters as broadcast float arrays, or a FormationError naming the bad one."""
+    """The parameters as broadcast float arrays, or an InputError naming the bad one."""
     arrays = []
     for name, value in params.items():
         rule, message = _RULES[name]
         try:
             array = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
-            raise FormationError(f"{message}, got {value!r}") from None
+            raise InputError(f"{message}, got {value!r}") from None
         if not np.all(np.isfinite(array) & rule(array)):
-            raise FormationError(f"{message} and finite, got {value!r}")
+            raise InputError(f"{message} and finite, got {value!r}")
         arrays.append(array)
     try:
         return list(np.broadcast_arrays(*arrays))
     except ValueError:
         shapes = ", ".join(f"{k}{np.shape(v)}" for k, v in params.items())
-        raise FormationError(f"parameter shapes do not broadcast: {shapes}") from None
+        raise InputError(f"parameter shapes do not broadcast: {shapes}") from None
 
 
 def _out(x: NDArray[np.float64]) -> FloatOrArray:

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 from scipy.spatial import cKDTree
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim.params import RuleParams
 
 
@@ -34,11 +34,11 @@ class SimParams:
 
     def __post_init__(self) -> None:
         if not self.collision_distance >= 0:
-            raise FormationError(f"collision distance must be >= 0, got {self.collision_distance}")
+            raise InputError(f"collision distance must be >= 0, got {self.collision_distance}")
         if self.max_slots < 1 or self.hold < 1:
-            raise FormationError("max_slots and hold must be at least 1")
+            raise InputError("max_slots and hold must be at least 1")
         if not 0 <= self.state_loss < 1:
-            raise FormationError(f"state loss must be in [0, 1), got {self.state_loss}")
+            raise InputError(f"state loss must be in [0, 1), got {self.state_loss}")
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import asyncio
 import logging
 from concurrent.futures import Executor, Future
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 CONNECT_TIMEOUT_S = 5.0
 
@@ -22,12 +22,12 @@ def _dask():
     try:
         import distributed
     except ImportError:
-        raise FormationError("--cluster needs Dask: pip install 'formation-gcs[cluster]'") from None
+        raise InputError("--cluster needs Dask: pip install 'formation-gcs[cluster]'") from None
     return distributed
 
 
 def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
-    """A FormationError unless a Dask scheduler answers at `address` within `timeout` seconds.
+    """An InputError unless a Dask scheduler answers at `address` within `timeout` seconds.
 
     Asked before a Client is made: a Client that fails to connect still tries to close its
     connection when it is collected, which takes seconds and prints a traceback.
@@ -41,16 +41,16 @@ def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
     try:
         asyncio.run(probe())
     except ValueError as exc:
-        raise FormationError(f"--cluster {address!r} is not a scheduler address: {exc}") from None
+        raise InputError(f"--cluster {address!r} is not a scheduler address: {exc}") from None
     except OSError:
-        raise FormationError(
+        raise InputError(
             f"--cluster: no Dask scheduler answered at {address} within {timeout:g} s"
         ) from None
 
 
 class ClusterExecutor(Executor):
     """Submits to the Dask scheduler at `address` (e.g. tcp://10.0.0.5:8786). A task the cluster
-    dropped (its scheduler gone) or gave up (KilledWorker) fails with a FormationError that says
+    dropped (its scheduler gone) or gave up (KilledWorker) fails with an InputError that says
     so; a task's own exception is passed on as it is."""
 
     def __init__(self, address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
@@ -73,11 +73,11 @@ class ClusterExecutor(Executor):
     def _settle(self, outcome: Future, done: Future) -> None:
         if done.cancelled():
             outcome.set_exception(
-                FormationError(f"the Dask cluster at {self.address} dropped the trials")
+                InputError(f"the Dask cluster at {self.address} dropped the trials")
             )
         elif isinstance(done.exception(), _dask().KilledWorker):
             outcome.set_exception(
-                FormationError(
+                InputError(
                     f"the Dask cluster at {self.address} gave a trial up: {done.exception()}"
                 )
             )

@@ -5,7 +5,8 @@ the Setting its trials fly.
 VALUES is a list (`1,2,4`) or a range FIRST:LAST:COUNT (`0.5:4:8`: 8 values evenly spaced from
 0.5 to 4, both ends included). A value goes through its option's own type and choices, a point
 through the validation `formation simulate` does (the formation, RuleParams, SimParams), so a
-new option of `add_formation_options` or `add_sim_options` can be varied as soon as it exists.
+new option of `gcs.options.add_scene_options` or `add_sim_options` can be varied as soon as it
+exists.
 """
 
 from __future__ import annotations
@@ -18,16 +19,11 @@ from functools import cache
 
 import numpy as np
 
-from gcs.commands.options import (
-    add_formation_options,
-    add_sim_options,
-    formation_and_start,
-    sim_params,
-)
 from gcs.evaluation.report import SimParams
+from gcs.options import add_scene_options, add_sim_options, formation_and_start, sim_params
 from gcs.planning.formations import Formation
 from gcs.planning.modes import Mode
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 # Not variable: the trials draw their own starts and noise from (seed, trial); a center's value
 # X,Y would need another list separator, and a leader index is the operator's, not the scene's.
@@ -86,7 +82,7 @@ class Grid:
 @cache
 def _scene_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(add_help=False)
-    add_formation_options(parser)
+    add_scene_options(parser)
     add_sim_options(parser)
     return parser
 
@@ -105,15 +101,15 @@ def _value(name: str, option: argparse.Action, text: str):
     where = f"--vary {name}: {text!r}"
     if option.nargs == 0:  # a flag such as --latch
         if text.lower() not in BOOLEANS:
-            raise FormationError(f"{where} is not one of {', '.join(BOOLEANS)}")
+            raise InputError(f"{where} is not one of {', '.join(BOOLEANS)}")
         return BOOLEANS[text.lower()]
     convert = option.type or str
     try:
         value = convert(text)
     except (ValueError, TypeError, argparse.ArgumentTypeError):
-        raise FormationError(f"{where} is not a valid {convert.__name__}") from None
+        raise InputError(f"{where} is not a valid {convert.__name__}") from None
     if option.choices is not None and value not in option.choices:
-        raise FormationError(f"{where} is not one of {', '.join(map(str, option.choices))}")
+        raise InputError(f"{where} is not one of {', '.join(map(str, option.choices))}")
     return value
 
 
@@ -121,43 +117,43 @@ def _range(name: str, option: argparse.Action, text: str) -> list[str]:
     """FIRST:LAST:COUNT as the texts of its COUNT values."""
     where = f"--vary {name}={text}"
     if option.type not in (int, float):
-        raise FormationError(f"{where}: {name} takes a list of values, not a range")
+        raise InputError(f"{where}: {name} takes a list of values, not a range")
     parts = text.split(":")
     try:
         first, last, count = float(parts[0]), float(parts[1]), int(parts[2])
     except (ValueError, IndexError):
-        raise FormationError(f"{where}: a range is FIRST:LAST:COUNT, {EXAMPLE}") from None
+        raise InputError(f"{where}: a range is FIRST:LAST:COUNT, {EXAMPLE}") from None
     if len(parts) != 3 or not (math.isfinite(first) and math.isfinite(last)):
-        raise FormationError(f"{where}: a range is FIRST:LAST:COUNT, {EXAMPLE}")
+        raise InputError(f"{where}: a range is FIRST:LAST:COUNT, {EXAMPLE}")
     if not 2 <= count <= MAX_COUNT:
-        raise FormationError(f"{where}: COUNT must be from 2 to {MAX_COUNT}, got {count}")
+        raise InputError(f"{where}: COUNT must be from 2 to {MAX_COUNT}, got {count}")
     values = np.linspace(first, last, count)
     if option.type is float:
         return [f"{v:.12g}" for v in values]
     whole = np.round(values)
     if not np.allclose(values, whole, rtol=0, atol=1e-9):
-        raise FormationError(f"{where}: {name} takes whole numbers, and the range gives {values}")
+        raise InputError(f"{where}: {name} takes whole numbers, and the range gives {values}")
     return [str(int(v)) for v in whole]
 
 
 def parse_axis(text: str) -> Axis:
-    """`NAME=VALUES`, or a FormationError naming what is wrong with it."""
+    """`NAME=VALUES`, or an InputError naming what is wrong with it."""
     name, equals, values = text.partition("=")
     name = name.strip().replace("_", "-")
     if not equals:
-        raise FormationError(f"--vary {text!r}: expected NAME=VALUES, {EXAMPLE}")
+        raise InputError(f"--vary {text!r}: expected NAME=VALUES, {EXAMPLE}")
     known = options()
     if name not in known:
-        raise FormationError(f"--vary: unknown name {name!r}; known: {', '.join(known)}")
+        raise InputError(f"--vary: unknown name {name!r}; known: {', '.join(known)}")
     if not values.strip():
-        raise FormationError(f"--vary {name}=: no values, {EXAMPLE}")
+        raise InputError(f"--vary {name}=: no values, {EXAMPLE}")
     option = known[name]
     texts = _range(name, option, values) if ":" in values else values.split(",")
     if not all(t.strip() for t in texts):
-        raise FormationError(f"--vary {name}={values}: an empty value in the list")
+        raise InputError(f"--vary {name}={values}: an empty value in the list")
     parsed = tuple(_value(name, option, t.strip()) for t in texts)
     if len(set(parsed)) < len(parsed):
-        raise FormationError(f"--vary {name}={values}: a value appears twice")
+        raise InputError(f"--vary {name}={values}: a value appears twice")
     return Axis(name, parsed)
 
 
@@ -173,21 +169,21 @@ def resolve(axes: tuple[Axis, ...], values: tuple) -> Setting:
 
 def grid_of(varies: list[str], fixed: dict[str, object] | None = None) -> Grid:
     """The grid of the `--vary` options given, each of `fixed` an axis of one value (options the
-    command takes by themselves, like --formation), or a FormationError naming the first problem.
+    command takes by themselves, like --formation), or an InputError naming the first problem.
     """
     if not varies:
-        raise FormationError(f"a sweep needs at least one --vary NAME=VALUES, {EXAMPLE}")
+        raise InputError(f"a sweep needs at least one --vary NAME=VALUES, {EXAMPLE}")
     axes = tuple(parse_axis(text) for text in varies)
     axes += tuple(Axis(name, (value,)) for name, value in (fixed or {}).items())
     names = [a.name for a in axes]
     for name in names:
         if names.count(name) > 1:
-            raise FormationError(f"{name} is given more than once")
+            raise InputError(f"{name} is given more than once")
     points = []
     for values in itertools.product(*(a.values for a in axes)):
         try:
             setting = resolve(axes, values)
-        except FormationError as exc:
-            raise FormationError(f"sweep point {Point(values, None).label(axes)}: {exc}") from None
+        except InputError as exc:
+            raise InputError(f"sweep point {Point(values, None).label(axes)}: {exc}") from None
         points.append(Point(values, setting))
     return Grid(axes, tuple(points))

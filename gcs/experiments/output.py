@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -49,14 +49,12 @@ def _cell(value: object) -> object:
 
 
 def prepare(directory: str | Path) -> Path:
-    """The output directory, created if missing, or a FormationError naming the problem."""
+    """The output directory, created if missing, or an InputError naming the problem."""
     directory = Path(directory)
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise FormationError(
-            f"cannot create output directory {directory}: {exc.strerror}"
-        ) from None
+        raise InputError(f"cannot create output directory {directory}: {exc.strerror}") from None
     return directory
 
 

@@ -44,7 +44,7 @@ def add_live_option(parser: argparse.ArgumentParser) -> None:
 
 
 def start_live(args: argparse.Namespace, recording: Recording | None = None) -> LiveView:
-    """The LiveView --live asks for, announced on stderr (FormationError if it cannot listen):
+    """The LiveView --live asks for, announced on stderr (InputError if it cannot listen):
     for a recording, with its channels made at once and its origin; else around --origin."""
     from gcs.live.server import LiveView  # only with --live: the SDK starts a runtime of its own
 

@@ -46,7 +46,7 @@ from gcs.recording.wire import (
     network_of_flags,
 )
 from protocol.address import SockAddr
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, dialect, vehicle_id
 
@@ -60,7 +60,7 @@ _OS_ERROR = re.compile(r"\s*\(os error \d+\)$")
 
 
 class LiveView:
-    """Serves on host:port (0: any free port; FormationError if it cannot listen there). The
+    """Serves on host:port (0: any free port; InputError if it cannot listen there). The
     station calls the Observer methods (times in seconds); a replay calls the ``*_at`` methods,
     which take the recording's times in ns so that it serves the recorded messages exactly.
     origin: the station's, around which the vehicles' locations are given."""
@@ -108,7 +108,7 @@ class LiveView:
             )
         except RuntimeError as exc:
             reason = _reason(exc)
-            raise FormationError(f"cannot serve Foxglove on {host}:{port}: {reason}") from None
+            raise InputError(f"cannot serve Foxglove on {host}:{port}: {reason}") from None
         self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self._server.port}"
         self._originals = Originals()
         self._decoder = Decoder()

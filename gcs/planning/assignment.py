@@ -13,7 +13,7 @@ from scipy.optimize import linear_sum_assignment
 
 from gcs.planning.formations import Formation
 from gcs.planning.modes import Mode
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -28,17 +28,17 @@ class Arrangement:
 
 
 def check_positions(positions: object, formation: Formation) -> np.ndarray:
-    """The positions as an n x 2 float array, or a FormationError naming what is wrong."""
+    """The positions as an n x 2 float array, or an InputError naming what is wrong."""
     try:
         array = np.asarray(positions, dtype=float)
     except (TypeError, ValueError):
-        raise FormationError("positions must be numbers") from None
+        raise InputError("positions must be numbers") from None
     if array.ndim != 2 or array.shape[1] != 2:
-        raise FormationError(f"positions must be an n x 2 array, got shape {array.shape}")
+        raise InputError(f"positions must be an n x 2 array, got shape {array.shape}")
     if not np.isfinite(array).all():
-        raise FormationError("positions must be finite (no NaN or infinity)")
+        raise InputError("positions must be finite (no NaN or infinity)")
     if len(array) != formation.size:
-        raise FormationError(
+        raise InputError(
             f"{len(array)} positions but the {formation.name} formation has {formation.size} slots"
         )
     return array
@@ -63,7 +63,7 @@ def assign_center(positions, formation: Formation, center=None) -> Arrangement:
         center = positions.mean(axis=0)
     center = np.asarray(center, dtype=float)
     if center.shape != (2,) or not np.isfinite(center).all():
-        raise FormationError("center must be two finite coordinates x,y")
+        raise InputError("center must be two finite coordinates x,y")
     rows, cols = linear_sum_assignment(squared_distances(positions, center + formation.slots))
     slots = np.empty(len(positions), dtype=int)
     slots[rows] = cols
@@ -108,7 +108,7 @@ def assign_leader(positions, formation: Formation, leader: int | None = None) ->
     n, lead = formation.size, formation.leading_slot
     if leader is not None:
         if not isinstance(leader, (int, np.integer)) or not 0 <= leader < n:
-            raise FormationError(f"leader must be a robot index from 0 to {n - 1}, got {leader}")
+            raise InputError(f"leader must be a robot index from 0 to {n - 1}, got {leader}")
         return _assign_given_leader(positions, formation, int(leader))
     cost = squared_distances(positions - positions.mean(axis=0), formation.slots)
     cost[:, lead] *= n + 1
@@ -140,4 +140,4 @@ def _baseline(positions, formation: Formation, slots: np.ndarray, mode: Mode) ->
     if mode == Mode.LEADER:
         robot = int(np.flatnonzero(slots == formation.leading_slot)[0])
         return _leader_arrangement(positions, formation, slots, robot)
-    raise FormationError(f"mode must be 'leader' or 'center', got {mode!r}")
+    raise InputError(f"mode must be 'leader' or 'center', got {mode!r}")

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gcs.planning.pointfile import read_points
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim.params import RuleParams
 
 MIN_SPACING = RuleParams().safety + 2 * RuleParams().ring_width
@@ -50,9 +50,9 @@ def _centred(name: str, points: np.ndarray, leading_slot: int) -> Formation:
 
 def _check(n: int, area: float, minimum: int, shape: str) -> None:
     if not isinstance(n, (int, np.integer)) or n < minimum:
-        raise FormationError(f"a {shape} needs at least {minimum} vehicles, got {n}")
+        raise InputError(f"a {shape} needs at least {minimum} vehicles, got {n}")
     if not (math.isfinite(area) and area > 0):
-        raise FormationError(f"formation area must be a positive number, got {area}")
+        raise InputError(f"formation area must be a positive number, got {area}")
 
 
 def _along(vertices: np.ndarray, n: int) -> np.ndarray:
@@ -160,7 +160,7 @@ def triangle(n: int, area: float, aspect: float = math.sqrt(3)) -> Formation:
     """
     _check(n, area, 3, "triangle")
     if not (math.isfinite(aspect) and aspect > 0):
-        raise FormationError(f"triangle aspect must be positive, got {aspect}")
+        raise InputError(f"triangle aspect must be positive, got {aspect}")
     b = math.sqrt(area / aspect)
     a = aspect * b
     apex, left, right = np.array([[2 * a / 3, 0.0], [-a / 3, -b], [-a / 3, b]])
@@ -199,15 +199,15 @@ def from_points(name: str, points: object, leading_slot: int = 0) -> Formation:
     try:
         array = np.asarray(points, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise FormationError(f"{name}: slots must be numbers ({exc})") from None
+        raise InputError(f"{name}: slots must be numbers ({exc})") from None
     if array.ndim != 2 or array.shape[1] != 2 or len(array) < 2:
-        raise FormationError(f"{name}: need at least 2 slots of two coordinates x,y")
+        raise InputError(f"{name}: need at least 2 slots of two coordinates x,y")
     if not np.isfinite(array).all():
-        raise FormationError(f"{name}: slot coordinates must be finite")
+        raise InputError(f"{name}: slot coordinates must be finite")
     if len(np.unique(array, axis=0)) != len(array):
-        raise FormationError(f"{name}: two slots are at the same position")
+        raise InputError(f"{name}: two slots are at the same position")
     if not 0 <= leading_slot < len(array):
-        raise FormationError(f"{name}: leading slot {leading_slot} is not a slot index")
+        raise InputError(f"{name}: leading slot {leading_slot} is not a slot index")
     return _centred(name, array, int(leading_slot))
 
 
@@ -223,7 +223,7 @@ def make(shape: str, n: int, area: float) -> Formation:
         return SHAPES[shape](n, area)
     formation = load(shape)
     if formation.size != n:
-        raise FormationError(
+        raise InputError(
             f"formation file {shape} has {formation.size} slots but there are {n} vehicles"
         )
     return formation
@@ -259,11 +259,11 @@ def reference_tree(formation: Formation, tree: Tree = Tree.STAR) -> np.ndarray:
 
 
 def check_tree(tree: object) -> Tree:
-    """The tree named, or a FormationError naming the choices."""
+    """The tree named, or an InputError naming the choices."""
     try:
         return Tree(tree)
     except ValueError:
-        raise FormationError(f"tree must be one of {', '.join(TREES)}, got {tree!r}") from None
+        raise InputError(f"tree must be one of {', '.join(TREES)}, got {tree!r}") from None
 
 
 def _nearest_closer(slots: np.ndarray, lead: int) -> np.ndarray:

@@ -8,6 +8,7 @@ the paper means (its p_i = f_{d_h} - f_{d_i} with x_i - x_h = p_i gives the mirr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NewType
 
 import numpy as np
 
@@ -23,6 +24,11 @@ def on_the_wire(values) -> np.ndarray:
     orders only as sent, so the batch simulator rounds exactly where the link does.
     """
     return np.asarray(values, dtype=np.float32).astype(np.float64)
+
+
+RobotIndex = NewType("RobotIndex", int)
+"""A robot's index in a plan: its row in the phase's goals and orders (the station flies robot i
+as the vehicle members[i])."""
 
 
 @dataclass(frozen=True)

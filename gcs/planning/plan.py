@@ -14,7 +14,7 @@ import numpy as np
 from gcs.planning.assignment import Arrangement, assign_center, assign_leader, check_positions
 from gcs.planning.formations import Formation, Tree, check_tree
 from gcs.planning.modes import MODES, Mode, PhaseKind
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -110,12 +110,12 @@ def plan_conversion(
     positions = check_positions(positions, formation)
     tree = check_tree(tree)
     if mode not in MODES:
-        raise FormationError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        raise InputError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     mode = Mode(mode)
     if mode != Mode.CENTER and center is not None:
-        raise FormationError("a center is given only in center mode")
+        raise InputError("a center is given only in center mode")
     if mode == Mode.CENTER and leader is not None:
-        raise FormationError("a leader is given only in leader mode")
+        raise InputError("a leader is given only in leader mode")
     if mode == Mode.CENTER:
         return _center_plan(positions, formation, center, d0)
     first = form_phase(positions, formation, PhaseKind.LEADER, tree, leader=leader)
@@ -130,10 +130,10 @@ def _center_plan(positions: np.ndarray, formation: Formation, center, d0) -> Pla
         return Plan(formation, Mode.CENTER, (form_phase(positions, formation, PhaseKind.CENTER),))
     center = np.asarray(center, dtype=float)
     if center.shape != (2,) or not np.isfinite(center).all():
-        raise FormationError("center must be two finite coordinates x,y")
+        raise InputError("center must be two finite coordinates x,y")
     d0 = approach_threshold(formation) if d0 is None else float(d0)
     if not d0 >= 0:
-        raise FormationError(f"approach threshold d0 must be >= 0, got {d0}")
+        raise InputError(f"approach threshold d0 must be >= 0, got {d0}")
     phases = []
     moved = approach(positions, center, d0)
     if moved is not None:

@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 def read_points(path: str | Path) -> tuple[list, int | None]:
@@ -20,7 +20,7 @@ def read_points(path: str | Path) -> tuple[list, int | None]:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc)
-        raise FormationError(f"cannot read {path}: {reason}") from None
+        raise InputError(f"cannot read {path}: {reason}") from None
     if path.suffix.lower() == ".json":
         return _from_json(path.name, text)
     return _from_csv(path.name, text)
@@ -30,15 +30,15 @@ def _from_json(name: str, text: str) -> tuple[list, int | None]:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise FormationError(f"{name}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+        raise InputError(f"{name}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
     if not isinstance(data, dict):
         return data, None
     points = data.get("slots", data.get("positions"))
     if points is None:
-        raise FormationError(f'{name}: expected a "slots" or "positions" list')
+        raise InputError(f'{name}: expected a "slots" or "positions" list')
     leading = data.get("leading_slot")
     if leading is not None and not isinstance(leading, int):
-        raise FormationError(f"{name}: leading_slot must be an integer")
+        raise InputError(f"{name}: leading_slot must be an integer")
     return points, leading
 
 
@@ -47,10 +47,10 @@ def _from_csv(name: str, text: str) -> tuple[list, int | None]:
     if rows and not _is_number(rows[0][0]):
         rows = rows[1:]
     if any(len(row) < 2 for row in rows):
-        raise FormationError(f"{name}: every row needs two coordinates x,y")
+        raise InputError(f"{name}: every row needs two coordinates x,y")
     marked = [i for i, row in enumerate(rows) if len(row) > 2 and row[2].strip() not in ("", "0")]
     if len(marked) > 1:
-        raise FormationError(f"{name}: more than one row is marked as the leading slot")
+        raise InputError(f"{name}: more than one row is marked as the leading slot")
     points = [[c.strip() for c in row[:2]] for row in rows]
     return points, marked[0] if marked else None
 

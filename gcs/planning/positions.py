@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gcs.planning.pointfile import read_points
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 
 def load_positions(path: str) -> np.ndarray:
@@ -14,9 +14,9 @@ def load_positions(path: str) -> np.ndarray:
     try:
         array = np.asarray(points, dtype=float)
     except (TypeError, ValueError):
-        raise FormationError(f"{path}: positions must be numbers") from None
+        raise InputError(f"{path}: positions must be numbers") from None
     if array.ndim != 2 or array.shape[1] != 2:
-        raise FormationError(f"{path}: positions must be rows of two coordinates x,y")
+        raise InputError(f"{path}: positions must be rows of two coordinates x,y")
     if not np.isfinite(array).all():
-        raise FormationError(f"{path}: positions must be finite (no NaN or infinity)")
+        raise InputError(f"{path}: positions must be finite (no NaN or infinity)")
     return array

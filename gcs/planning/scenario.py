@@ -12,7 +12,7 @@ import numpy as np
 from gcs.planning import formations
 from gcs.planning.modes import MODES, Mode, PhaseKind
 from gcs.planning.plan import Phase, form_phase, plan_conversion
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from vehicle_sim import paper
 
 
@@ -84,23 +84,23 @@ PAPER = paper_scenario()
 
 def _step(entry: dict, where: str) -> Step:
     if not isinstance(entry, dict) or "formation" not in entry:
-        raise FormationError(f"{where}: every step needs a 'formation'")
+        raise InputError(f"{where}: every step needs a 'formation'")
     unknown = set(entry) - {"formation", "mode", "center", "leader", "d0", "tree"}
     if unknown:
-        raise FormationError(f"{where}: unknown step keys {sorted(unknown)}")
+        raise InputError(f"{where}: unknown step keys {sorted(unknown)}")
     mode = entry.get("mode", Mode.CENTER)
     if mode not in MODES:
-        raise FormationError(f"{where}: mode must be one of {', '.join(MODES)}, got {mode!r}")
+        raise InputError(f"{where}: mode must be one of {', '.join(MODES)}, got {mode!r}")
     center = entry.get("center")
     if center is not None:
         center = np.asarray(center, dtype=float)
         if center.shape != (2,) or not np.isfinite(center).all():
-            raise FormationError(f"{where}: center must be [x, y]")
+            raise InputError(f"{where}: center must be [x, y]")
         center = (float(center[0]), float(center[1]))
     try:
         tree = formations.check_tree(entry.get("tree", formations.Tree.STAR))
-    except FormationError as exc:
-        raise FormationError(f"{where}: {exc}") from None
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
     return Step(entry["formation"], Mode(mode), center, entry.get("leader"), entry.get("d0"), tree)
 
 
@@ -111,19 +111,19 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         data = json.loads(path.read_text())
     except OSError as exc:
-        raise FormationError(f"cannot read scenario {path}: {exc.strerror}") from None
+        raise InputError(f"cannot read scenario {path}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
-        raise FormationError(f"{path.name}: not valid JSON ({exc.msg})") from None
+        raise InputError(f"{path.name}: not valid JSON ({exc.msg})") from None
     if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
-        raise FormationError(f"{path.name}: a scenario needs a non-empty 'steps' list")
+        raise InputError(f"{path.name}: a scenario needs a non-empty 'steps' list")
     steps = tuple(
         _step(entry, f"{path.name} step {i + 1}") for i, entry in enumerate(data["steps"])
     )
     vehicles, area = data.get("vehicles", PAPER.vehicles), data.get("area", PAPER.area)
     if not isinstance(vehicles, int) or vehicles < 2:
-        raise FormationError(f"{path.name}: vehicles must be an integer >= 2")
+        raise InputError(f"{path.name}: vehicles must be an integer >= 2")
     if not isinstance(area, (int, float)) or not area > 0:
-        raise FormationError(f"{path.name}: area must be a positive number")
+        raise InputError(f"{path.name}: area must be a positive number")
     return Scenario(path.stem, vehicles, float(area), steps)
 
 

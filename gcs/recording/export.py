@@ -11,7 +11,7 @@ from pathlib import Path
 from gcs.recording.decoded import Originals
 from gcs.recording.wire import RawFrame, network_of_flags
 from protocol.address import parse_endpoint, resolve
-from protocol.errors import FormationError, LinkError
+from protocol.errors import InputError, LinkError
 
 _TLOG_TIME = struct.Struct(">Q")
 
@@ -29,13 +29,13 @@ def of_network(frames: list[RawFrame], network: int | None) -> list[RawFrame]:
     networks = sorted({network_of_flags(f.flags) for f in frames})
     if network is None:
         if len(networks) > 1:
-            raise FormationError(
+            raise InputError(
                 f"the recording spans networks {', '.join(map(str, networks))}: "
                 "give --network K (their system ids overlap)"
             )
         return frames
     if network not in networks:
-        raise FormationError(f"no traffic of network {network} in the recording")
+        raise InputError(f"no traffic of network {network} in the recording")
     return [f for f in frames if network_of_flags(f.flags) == network]
 
 
@@ -49,7 +49,7 @@ def write_tlog(frames: list[RawFrame], path: str | Path) -> int:
     try:
         Path(path).write_bytes(tlog(frames))
     except OSError as exc:
-        raise FormationError(f"cannot write {path}: {exc.strerror}") from None
+        raise InputError(f"cannot write {path}: {exc.strerror}") from None
     return len(frames)
 
 
@@ -86,10 +86,10 @@ def udp_socket(address: str) -> tuple[socket.socket, tuple]:
     try:
         endpoint = parse_endpoint(address)
         if endpoint.mode != "udpout":
-            raise FormationError(f"--udp needs udpout:HOST:PORT, got {address!r}")
+            raise InputError(f"--udp needs udpout:HOST:PORT, got {address!r}")
         family, remote = resolve(endpoint)
     except LinkError as exc:
-        raise FormationError(str(exc)) from None
+        raise InputError(str(exc)) from None
     return socket.socket(family, socket.SOCK_DGRAM), remote
 
 
@@ -103,5 +103,5 @@ def send(timed: list[tuple[float, bytes]], sock: socket.socket, remote: tuple) -
                 time.sleep(wait)
             sock.sendto(data, remote)
     except OSError as exc:
-        raise FormationError(f"cannot send to {remote[0]}:{remote[1]}: {exc.strerror}") from None
+        raise InputError(f"cannot send to {remote[0]}:{remote[1]}: {exc.strerror}") from None
     return len(timed)

@@ -10,7 +10,7 @@ from matplotlib.collections import LineCollection
 from gcs.output.plots import plt, save
 from gcs.recording.reader import Recording, Scene
 from gcs.recording.summary import PhaseSpan
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 MAX_FRAMES = 150
 FPS = 10
@@ -43,7 +43,7 @@ def _phase_index(spans: list[PhaseSpan], time_ns: int) -> int:
 
 def _require_scenes(recording: Recording) -> None:
     if not recording.scenes:
-        raise FormationError(f"{recording.path} has no scenes (in this window): nothing to draw")
+        raise InputError(f"{recording.path} has no scenes (in this window): nothing to draw")
 
 
 def plot_phases(recording: Recording, spans: list[PhaseSpan], path: str | Path) -> None:
@@ -104,9 +104,9 @@ def _writer(path: Path) -> animation.AbstractMovieWriter:
         return animation.PillowWriter(fps=FPS)
     if suffix == ".mp4":
         if not animation.writers.is_available("ffmpeg"):
-            raise FormationError("an .mp4 needs ffmpeg, which is not installed: use a .gif")
+            raise InputError("an .mp4 needs ffmpeg, which is not installed: use a .gif")
         return animation.FFMpegWriter(fps=FPS)
-    raise FormationError(f"--animate writes .gif or .mp4, not {path.name!r}")
+    raise InputError(f"--animate writes .gif or .mp4, not {path.name!r}")
 
 
 def _limits(scenes: list[Scene]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -158,7 +158,7 @@ def animate(recording: Recording, spans: list[PhaseSpan], path: str | Path) -> i
                 axes.set_title(f"t = {seconds:.2f} s, phase: {phase}")
                 writer.grab_frame()
     except OSError as exc:
-        raise FormationError(f"cannot write {path}: {exc.strerror}") from None
+        raise InputError(f"cannot write {path}: {exc.strerror}") from None
     finally:
         plt.close(figure)
     return len(scenes)

@@ -14,7 +14,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, parse_origin
 from protocol.mavlink import dialect
 
@@ -75,14 +75,14 @@ def origin_text(origin: Origin) -> str:
 
 def origin_of(metadata: Mapping[str, str]) -> Origin:
     """The station's origin a recording names (one made before it did: the default origin);
-    FormationError if it is damaged."""
+    InputError if it is damaged."""
     text = metadata.get("origin")
     if text is None:
         return DEFAULT_ORIGIN
     try:
         return parse_origin(text)
-    except FormationError as exc:
-        raise FormationError(f"the recording's origin is damaged: {exc}") from None
+    except InputError as exc:
+        raise InputError(f"the recording's origin is damaged: {exc}") from None
 
 
 def run_metadata(

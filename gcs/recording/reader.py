@@ -37,7 +37,7 @@ from gcs.recording.wire import (
     RawFrame,
     parse_entries,
 )
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import Origin
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -126,18 +126,18 @@ def window(recording: Recording, from_s: float | None, to_s: float | None) -> Re
 
 
 def read_recording(path: str | Path) -> Recording:
-    """Read a recording; FormationError if the file cannot be read or is not MCAP at all."""
+    """Read a recording; InputError if the file cannot be read or is not MCAP at all."""
     path = Path(path)
     try:
         with open(path, "rb") as file:
             if os.fstat(file.fileno()).st_size < len(MAGIC):
-                raise FormationError(f"{path} is empty or too short to be an MCAP file")
+                raise InputError(f"{path} is empty or too short to be an MCAP file")
             with mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ) as data:
                 if data[: len(MAGIC)] != MAGIC:
-                    raise FormationError(f"{path} is not an MCAP file")
+                    raise InputError(f"{path} is not an MCAP file")
                 return _Scan(path, data).run()
     except OSError as exc:
-        raise FormationError(f"cannot read {path}: {exc.strerror}") from None
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
 
 
 class _Scan:

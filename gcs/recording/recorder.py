@@ -33,7 +33,7 @@ from gcs.recording.wire import (
     frame_flags,
 )
 from protocol.address import SockAddr
-from protocol.errors import FormationError
+from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage
 
@@ -82,7 +82,7 @@ class Recorder:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             output = open(self.path, "wb")  # noqa: SIM115 (handed to the writer process)
         except OSError as exc:
-            raise FormationError(f"cannot write recording {self.path}: {exc.strerror}") from None
+            raise InputError(f"cannot write recording {self.path}: {exc.strerror}") from None
         with output:
             self._writer = subprocess.Popen(
                 [sys.executable, "-m", "gcs.recording.writer", str(output.fileno())],

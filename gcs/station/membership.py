@@ -10,10 +10,10 @@ import numpy as np
 
 from gcs.planning import formations
 from gcs.planning.modes import PhaseKind
-from gcs.planning.orders import Orders, on_the_wire
+from gcs.planning.orders import Orders, RobotIndex, on_the_wire
 from gcs.planning.plan import Phase
 from gcs.planning.scenario import Scenario
-from protocol.errors import FormationError
+from protocol.errors import InputError
 
 ADMIT_AFTER_S = 3.0
 """A vehicle that joins or comes back flies after this long of steady frames and a fresh state."""
@@ -42,7 +42,7 @@ def minimum_vehicles(scenario: Scenario) -> int:
         try:
             for step in scenario.steps:
                 formations.make(step.formation, n, scenario.area)
-        except FormationError:
+        except InputError:
             continue
         return n
     return scenario.vehicles
@@ -53,7 +53,7 @@ def admit_delay(admit_after_s: float, losses: int) -> float:
     return admit_after_s * min(2 ** max(losses - 1, 0), MAX_ADMIT_BACKOFF)
 
 
-def orders_without(orders: Orders, robot: int) -> Orders:
+def orders_without(orders: Orders, robot: RobotIndex) -> Orders:
     """The orders with `robot` gone and its slot left empty: its followers follow its reference
     at their offset plus its own; if it was the leader, its first follower leads from the goal it
     had (the lost leader's goal plus its offset), and its other followers follow that one."""
@@ -75,7 +75,7 @@ def orders_without(orders: Orders, robot: int) -> Orders:
     return Orders(reference, on_the_wire(target[keep]))
 
 
-def phase_without(phase: Phase, robot: int) -> Phase:
+def phase_without(phase: Phase, robot: RobotIndex) -> Phase:
     """The phase with `robot`'s slot left empty (the `hole` policy)."""
     arrangement = phase.arrangement
     if arrangement is not None:
@@ -93,8 +93,8 @@ def phase_without(phase: Phase, robot: int) -> Phase:
     )
 
 
-def leader_of(phase: Phase, orders: Orders) -> int | None:
+def leader_of(phase: Phase, orders: Orders) -> RobotIndex | None:
     """The robot that leads a leader-mode phase (the one that follows no one), else None."""
     if phase.kind != PhaseKind.LEADER:
         return None
-    return int(np.flatnonzero(orders.reference < 0)[0])
+    return RobotIndex(int(np.flatnonzero(orders.reference < 0)[0]))

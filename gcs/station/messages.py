@@ -9,12 +9,19 @@ from gcs.planning.modes import PhaseKind
 from gcs.planning.orders import Orders
 from gcs.planning.plan import Phase
 from gcs.station.swarm import Tracked
-from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, StateFlag, dialect, network_of
+from protocol.mavlink import (
+    VEHICLE_COMPID,
+    MAVLinkMessage,
+    StateFlag,
+    VehicleId,
+    dialect,
+    network_of,
+)
 from protocol.messages import position_target
 
 
 def order_messages(
-    phase: Phase, orders: Orders, members: Sequence[int], number: int
+    phase: Phase, orders: Orders, members: Sequence[VehicleId], number: int
 ) -> list[MAVLinkMessage]:
     """One message per vehicle (robot i is vehicle members[i], a swarm-wide id): in leader mode
     FORMATION_FOLLOW of phase `number` (reference 0 for the leader's absolute goal), else
@@ -41,9 +48,16 @@ def is_follow(order: MAVLinkMessage) -> bool:
 
 
 def acknowledged(vehicle: Tracked, order: MAVLinkMessage) -> bool:
-    """Whether the vehicle pursues this order: a FORMATION_FOLLOW's phase is in its state; a
-    setpoint it confirmed by POSITION_TARGET_LOCAL_NED while following nothing (phase 0)."""
-    state = vehicle.state
+    """Whether the vehicle pursues this order, by its state and the setpoint it confirmed."""
+    return pursues(vehicle.state, vehicle.target, order)
+
+
+def pursues(
+    state: MAVLinkMessage | None, confirmed: tuple[float, float] | None, order: MAVLinkMessage
+) -> bool:
+    """Whether a vehicle with this state pursues this order: a FORMATION_FOLLOW's phase is in
+    its state; a setpoint it confirmed by POSITION_TARGET_LOCAL_NED while following nothing
+    (phase 0)."""
     if state is None:
         return False
     if is_follow(order):
@@ -51,5 +65,5 @@ def acknowledged(vehicle: Tracked, order: MAVLinkMessage) -> bool:
     return (
         state.phase == 0
         and bool(state.flags & StateFlag.HAS_GOAL)
-        and vehicle.target == (order.x, order.y)
+        and confirmed == (order.x, order.y)
     )

@@ -8,7 +8,7 @@ from typing import Protocol
 
 from protocol.address import SockAddr
 from protocol.link import Direction
-from protocol.mavlink import MAVLinkMessage
+from protocol.mavlink import MAVLinkMessage, VehicleId
 
 Point = tuple[float, float]
 
@@ -53,18 +53,18 @@ class Observer(Protocol):
         for `network` (`protocol.networks.Networks.set_frame_hook`)."""
 
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
-        """An event with JSON-ready data."""
+        """An event with JSON-ready data (`gcs.station.events`: `Event.as_dict`)."""
 
     def scene(
         self,
         time_s: float,
-        positions: dict[int, Point],
-        goals: dict[int, Point],
+        positions: dict[VehicleId, Point],
+        goals: dict[VehicleId, Point],
         slots: list[Point],
-        references: dict[int, int],
+        references: dict[VehicleId, VehicleId],
     ) -> None:
-        """Once per slot: positions as reported and goals by system id, the formation's slots in
-        the local frame, and each follower's reference system id (leader mode)."""
+        """Once per slot: positions as reported and goals by vehicle id, the formation's slots in
+        the local frame, and each follower's reference vehicle id (leader mode)."""
 
     def close(self) -> None:
         """The station is done."""

@@ -6,24 +6,27 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import NamedTuple
 
 import numpy as np
 
 from gcs.planning.formations import Formation
-from gcs.planning.orders import Orders, goals
+from gcs.planning.orders import Orders, RobotIndex, goals
 from gcs.planning.plan import Phase
-from gcs.station.hosted import Host
+from gcs.station.config import StationConfig
+from gcs.station.events import Event, Replanned, VehicleAdmitted, VehicleLost, VehicleRefused
 from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
-from gcs.station.observer import EventKind
+from gcs.station.pilots import Pilots
 from gcs.station.swarm import Swarm
-from protocol.mavlink import vehicle_name
+from protocol.mavlink import VehicleId, vehicle_name
 
-if TYPE_CHECKING:
-    from gcs.station.loop import StationConfig
 
-Planned = tuple[Phase, Formation, Orders | None]
-"""A phase to fly, its formation, and its orders if they are not the plan's own (`hole`)."""
+class Planned(NamedTuple):
+    """A phase to fly, its formation, and its orders if they are not the plan's own (`hole`)."""
+
+    phase: Phase
+    formation: Formation
+    orders: Orders | None = None
 
 
 class StationError(Exception):
@@ -39,39 +42,43 @@ class Roster:
         self,
         config: StationConfig,
         swarm: Swarm,
-        host: Host,
-        event: Callable[[EventKind, dict], None],
+        pilots: Pilots,
+        event: Callable[[Event], None],
         clock: Callable[[], float],
     ) -> None:
-        self.config, self.swarm, self.host = config, swarm, host
+        self.config, self.swarm, self.pilots = config, swarm, pilots
         self._event, self._clock = event, clock
         self.members = []
         self.minimum = 2
         """Fewer members ends the run."""
-        self.lost: dict[int, float] = {}
+        self.lost: dict[VehicleId, float] = {}
         """Members lost since the phase was planned, with when the loss was declared."""
-        self.admitted: dict[int, float] = {}
+        self.admitted: dict[VehicleId, float] = {}
         """Vehicles admitted and not yet in a plan, with when they were admitted."""
-        self.left_out: dict[int, str] = {}
+        self.left_out: dict[VehicleId, str] = {}
         """Stock autopilots that refused arming or their mode (or never answered), and why."""
 
     @property
-    def members(self) -> list[int]:
+    def members(self) -> list[VehicleId]:
         """The swarm's vehicles by id: robot i of the plan flown is members[i]."""
         return self._members
 
     @members.setter
-    def members(self, ids: list[int]) -> None:
+    def members(self, ids: list[VehicleId]) -> None:
         self._members = ids
-        self.robot = {key: i for i, key in enumerate(ids)}
+        self.robot: dict[VehicleId, RobotIndex] = {key: RobotIndex(i) for i, key in enumerate(ids)}
         """Each member's robot index."""
 
-    def wanted(self) -> list[int]:
+    def wanted(self) -> list[VehicleId]:
         """The members, or before the first plan the lowest ids present, as many as fly."""
         present = [s for s in self.swarm.present() if s not in self.left_out]
         return self.members or present[: self.config.vehicles]
 
-    def flying(self) -> list[int]:
+    def ready(self) -> list[VehicleId]:
+        """The wanted vehicles ready to fly."""
+        return [s for s in self.wanted() if self.pilots.ready(s)]
+
+    def flying(self) -> list[VehicleId]:
         """The members not lost since the phase was planned."""
         return [s for s in self.members if s not in self.lost]
 
@@ -91,13 +98,13 @@ class Roster:
     # -- every turn of the loop ---------------------------------------------------------------
 
     def find_lost(self, now: float) -> None:
-        """Vehicles silent for lost_after_s: no longer hosted, and members lost (or the run
-        ends, under `abort`)."""
+        """Vehicles silent for lost_after_s: dropped by their pilots, and members lost (or the
+        run ends, under `abort`)."""
         for vehicle in self.swarm.newly_lost(now, self.config.lost_after_s):
             silent = now - vehicle.heard_s
-            self._event(EventKind.VEHICLE_LOST, {"vehicle": vehicle.id, "silent_s": silent})
+            self._event(VehicleLost(vehicle.id, silent))
             self.admitted.pop(vehicle.id, None)
-            self.host.remove(vehicle.id)  # if it comes back, it is told apart and hosted anew
+            self.pilots.drop(vehicle.id)
             if vehicle.id not in self.robot or vehicle.id in self.lost:
                 continue
             if self.config.on_loss == LossPolicy.ABORT:
@@ -108,15 +115,15 @@ class Roster:
     def leave_out_refused(self, now: float) -> None:
         """A stock autopilot that refused arming or its mode, or never answered, is left out
         (if it flies, as a lost vehicle is: the phase is planned again without it)."""
-        for key, reason in self.host.failures().items():
+        for key, reason in self.pilots.failures().items():
             if key in self.left_out:
                 continue
             self.left_out[key] = reason
-            self._event(EventKind.VEHICLE_REFUSED, {"vehicle": key, "reason": reason})
+            self._event(VehicleRefused(key, reason))
             if key in self.robot and key not in self.lost:
                 self.lost[key] = now
 
-    def candidates(self, now: float) -> list[int]:
+    def candidates(self, now: float) -> list[VehicleId]:
         """Vehicles outside the swarm heard steadily for long enough to be admitted."""
         if not self.members or self.room() <= 0:
             return []
@@ -129,7 +136,7 @@ class Roster:
             and self._steady(s, now)
         ]
 
-    def _steady(self, key: int, now: float) -> bool:
+    def _steady(self, key: VehicleId, now: float) -> bool:
         vehicle = self.swarm.vehicles[key]
         return now - vehicle.found_s >= admit_delay(self.config.admit_after_s, vehicle.losses)
 
@@ -139,7 +146,7 @@ class Roster:
             vehicle = self.swarm.vehicles[key]
             if vehicle.armed and vehicle.state is not None:
                 self.admitted[key] = now
-                self._event(EventKind.VEHICLE_ADMITTED, {"vehicle": key})
+                self._event(VehicleAdmitted(key))
 
     # -- between phases -----------------------------------------------------------------------
 
@@ -165,28 +172,26 @@ class Roster:
             holed = self._without(planned, lost, flown)
         detected = min([*self.lost.values(), *admitted.values()])
         self._event(
-            EventKind.REPLANNED,
-            {
-                "lost": lost,
-                "admitted": sorted(admitted),
-                "policy": self.config.on_loss,
-                "vehicles": len(members),
-                "hole": holed is not None,
-                "after_s": self._clock() - detected,
-            },
+            Replanned(
+                lost,
+                sorted(admitted),
+                self.config.on_loss,
+                len(members),
+                holed is not None,
+                self._clock() - detected,
+            )
         )
         self.members = members
         self.lost, self.admitted = {}, {}
         return True, holed
 
-    def _without(self, planned: Planned, lost: list[int], flown: Orders) -> Planned:
+    def _without(self, planned: Planned, lost: list[VehicleId], flown: Orders) -> Planned:
         """The `hole` policy: the phase flown on by the others, the lost vehicles' slots empty."""
-        phase, formation, orders = planned
-        orders = orders or flown
+        phase, orders = planned.phase, planned.orders or flown
         for key in reversed(lost):
             robot = self.robot[key]
             phase, orders = phase_without(phase, robot), orders_without(orders, robot)
         kept = [s for s in self.members if s not in lost]
         positions = self.swarm.positions(kept)
         cost = float(np.sum((goals(orders, positions) - positions) ** 2))
-        return dataclasses.replace(phase, estimated_cost=cost), formation, orders
+        return Planned(dataclasses.replace(phase, estimated_cost=cost), planned.formation, orders)

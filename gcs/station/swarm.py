@@ -2,11 +2,9 @@
 latest FORMATION_STATE, reported position and confirmed setpoint, and the frames missing from its
 sequence numbers.
 
-A vehicle's kind (docs/processes.md, "Vehicle kinds"): one that sends a FORMATION_STATE runs the
-follower rule itself (ours announce one on start and answer REQUEST_MESSAGE for it, which the
-station asks every second); one whose HEARTBEAT says MAV_AUTOPILOT_PX4 or ARDUPILOTMEGA and that
-sent no FORMATION_STATE for KIND_WAIT_S since it was found, and reports a position, is a stock
-autopilot. Any other stays undecided until its first state.
+A vehicle that sends a FORMATION_STATE runs the follower rule itself (ours announce one on start
+and answer REQUEST_MESSAGE for it): its kind is OWN_RULE. Other kinds are recognised by their
+pilots (`gcs.station.pilots`); a vehicle of no kind yet waits for its first state.
 """
 
 from __future__ import annotations
@@ -14,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import NewType
 
 import numpy as np
 
@@ -21,38 +20,38 @@ from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, Origin, to_local
 from protocol.mavlink import (
     MAVLinkMessage,
     StateFlag,
+    VehicleId,
     dialect,
     is_vehicle_sysid,
     network_of,
     vehicle_id,
 )
 
-REFUSED_UNKNOWN = "from an unknown system"
-REFUSED_NOT_FINITE = "not finite"
-REFUSED_OTHER_NETWORK = "naming another network"
-"""A state whose `network` is not the one it came in on: relayed, it would pass for another
-vehicle's (a vehicle started with the wrong --network)."""
-
-KIND_WAIT_S = 2.5
-"""A PX4 or ArduPilot heartbeat with no FORMATION_STATE for this long is a stock autopilot: the
-station has asked it for a state twice by then, which our vehicles answer at once."""
+VehicleKind = NewType("VehicleKind", str)
+"""Who runs a vehicle's follower rule, by the name its pilot gives it (`Pilot.kind`)."""
+OWN_RULE = VehicleKind("own rule")
+"""It speaks our dialect and runs the rule itself."""
 
 
-class VehicleKind(StrEnum):
-    """Who runs a vehicle's follower rule."""
+class Heard(StrEnum):
+    """What a frame told the swarm beyond its bookkeeping (`Swarm.heard`): a vehicle found, or a
+    state refused (why, as the refusal's reason reads)."""
 
-    OWN_RULE = "own rule"
-    """It speaks our dialect and runs the rule itself."""
-    PX4 = "px4"
-    """A stock PX4: the station hosts its rule and flies it in OFFBOARD."""
-    ARDUPILOT = "ardupilot"
-    """A stock ArduPilot copter: the station hosts its rule and flies it in GUIDED."""
+    FOUND = "found"
+    """A vehicle's first heartbeat, or its first frame after it was lost."""
+    UNKNOWN = "from an unknown system"
+    NOT_FINITE = "not finite"
+    OTHER_NETWORK = "naming another network"
+    """A state whose `network` is not the one it came in on: relayed, it would pass for another
+    vehicle's (a vehicle started with the wrong --network)."""
 
 
-STOCK_AUTOPILOTS = {
-    dialect.MAV_AUTOPILOT_PX4: VehicleKind.PX4,
-    dialect.MAV_AUTOPILOT_ARDUPILOTMEGA: VehicleKind.ARDUPILOT,
-}
+REFUSED_UNKNOWN, REFUSED_NOT_FINITE, REFUSED_OTHER_NETWORK = (
+    Heard.UNKNOWN,
+    Heard.NOT_FINITE,
+    Heard.OTHER_NETWORK,
+)
+"""The refusals by the names their callers and tests know them by."""
 
 
 @dataclass
@@ -65,7 +64,7 @@ class Tracked:
     geodetic: its latest LOCAL_POSITION_NED and GLOBAL_POSITION_INT as (x, y) in the station's
     local plane."""
 
-    id: int
+    id: VehicleId
     heard_s: float
     found_s: float
     armed: bool = False
@@ -97,11 +96,6 @@ class Tracked:
         """Where its telemetry says it is: LOCAL_POSITION_NED if it sends it (exact to float32;
         its origin must be the station's), else GLOBAL_POSITION_INT in the station's plane."""
         return self.local or self.geodetic
-
-    @property
-    def stock(self) -> bool:
-        """Whether it is a stock autopilot, whose rule the station hosts."""
-        return self.kind in (VehicleKind.PX4, VehicleKind.ARDUPILOT)
 
     @property
     def position(self) -> tuple[float, float]:
@@ -145,31 +139,30 @@ class Swarm:
     """The vehicles heard so far by swarm-wide id; the station asks it and feeds it frames."""
 
     def __init__(self, origin: Origin = DEFAULT_ORIGIN) -> None:
-        self.vehicles: dict[int, Tracked] = {}
+        self.vehicles: dict[VehicleId, Tracked] = {}
         self.origin = origin
 
     def heard(
         self, msg: MAVLinkMessage, now: float, network: int = 0
-    ) -> tuple[str | None, Tracked | None]:
-        """Bookkeeping for one accepted frame (from `network`), and the news: "found" for a
+    ) -> tuple[Heard | None, Tracked | None]:
+        """Bookkeeping for one accepted frame (from `network`), and the news: FOUND for a
         vehicle's first heartbeat, or its first frame after it was lost (its old state, position
-        and kind are then forgotten); REFUSED_UNKNOWN, REFUSED_NOT_FINITE or
-        REFUSED_OTHER_NETWORK for a state it will not use, else None; with the vehicle it came
-        from, if known."""
+        and kind are then forgotten); a refusal for a state it will not use, else None; with the
+        vehicle it came from, if known."""
         key = vehicle_id(network, msg.get_srcSystem())
         vehicle = self.vehicles.get(key)
         news = None
         if vehicle is None:
             if not is_vehicle_heartbeat(msg):
-                return (REFUSED_UNKNOWN if msg.get_type() == "FORMATION_STATE" else None), None
+                return (Heard.UNKNOWN if msg.get_type() == "FORMATION_STATE" else None), None
             vehicle = self.vehicles[key] = Tracked(key, now, now)
-            news = "found"
+            news = Heard.FOUND
         elif vehicle.lost:
             vehicle.lost, vehicle.found_s = False, now
             vehicle.before_loss = vehicle.state or vehicle.before_loss
             vehicle.state = vehicle.target = vehicle.seq = None
             vehicle.local = vehicle.geodetic = vehicle.kind = None
-            news = "found"
+            news = Heard.FOUND
         self._count_sequence(vehicle, msg.get_seq())
         vehicle.heard_s = now
         kind = msg.get_type()
@@ -187,25 +180,22 @@ class Swarm:
                 and msg.result == dialect.MAV_RESULT_ACCEPTED
             ):
                 vehicle.armed = True
-        elif kind == "POSITION_TARGET_LOCAL_NED" and not vehicle.stock:
+        elif kind == "POSITION_TARGET_LOCAL_NED":
             vehicle.target = (msg.x, msg.y)
         elif kind == "FORMATION_STATE":
             if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.next_x, msg.next_y)):
-                return REFUSED_NOT_FINITE, vehicle
+                return Heard.NOT_FINITE, vehicle
             if msg.network != network:
-                return REFUSED_OTHER_NETWORK, vehicle
+                return Heard.OTHER_NETWORK, vehicle
             vehicle.state = msg
-            vehicle.kind = VehicleKind.OWN_RULE
+            vehicle.kind = OWN_RULE
         return news, vehicle
 
-    def hosted(self, key: int, msg: MAVLinkMessage) -> Tracked:
-        """A message the station's model of stock autopilot `key` sent (`gcs.station.hosted`):
-        its FORMATION_STATE or setpoint echo, taken as the vehicle's own."""
+    def taken(self, key: VehicleId, state: MAVLinkMessage) -> Tracked:
+        """A FORMATION_STATE the station's pilot made for vehicle `key` (a hosted model's),
+        taken as the vehicle's own."""
         vehicle = self.vehicles[key]
-        if msg.get_type() == "FORMATION_STATE":
-            vehicle.state = msg
-        else:
-            vehicle.target = (msg.x, msg.y)
+        vehicle.state = state
         return vehicle
 
     def _geodetic(self, msg: MAVLinkMessage) -> tuple[float, float] | None:
@@ -215,21 +205,6 @@ class Swarm:
             return None
         north, east, _ = to_local(self.origin, latitude, longitude)
         return _finite_pair(float(north), float(east))
-
-    def new_kinds(self, now: float) -> list[Tracked]:
-        """Vehicles found to be stock autopilots now (the rule in the module's docstring)."""
-        decided = [
-            v
-            for v in self.vehicles.values()
-            if v.kind is None
-            and not v.lost
-            and v.autopilot in STOCK_AUTOPILOTS
-            and v.reported is not None
-            and now - v.found_s >= KIND_WAIT_S
-        ]
-        for vehicle in decided:
-            vehicle.kind = STOCK_AUTOPILOTS[vehicle.autopilot]
-        return decided
 
     @staticmethod
     def _count_sequence(vehicle: Tracked, seq: int) -> None:
@@ -245,10 +220,10 @@ class Swarm:
             vehicle.losses += 1
         return lost
 
-    def present(self) -> list[int]:
+    def present(self) -> list[VehicleId]:
         """Ids of the vehicles not lost, ascending."""
         return sorted(s for s, v in self.vehicles.items() if not v.lost)
 
-    def positions(self, ids: list[int]) -> np.ndarray:
+    def positions(self, ids: list[VehicleId]) -> np.ndarray:
         """Reported positions (n, 2) of these vehicles, float32 values as float64."""
         return np.array([self.vehicles[s].position for s in ids], dtype=float)

@@ -1,0 +1,35 @@
+"""How a station flies: its swarm's size, rule, clock, patience and losses (`StationConfig`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from gcs.evaluation.report import SimParams
+from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
+from protocol.geodetic import DEFAULT_ORIGIN, Origin
+from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """vehicles: how many fly (the lowest system ids heard); wait_s: stop gathering them after
+    this long and fly with those ready if they are at least min_vehicles, else give up (None:
+    wait forever); retry_s: lockstep re-sends a tick this often to a vehicle whose answer is
+    missing; on_loss: what a lost flying vehicle does to the run; min_vehicles: fewer ready or
+    left ends the run (None: the smallest swarm every formation of the scenario allows);
+    admit_after_s: steady time before a vehicle that joins or comes back is admitted; origin:
+    the geodetic point of the local plane it plans in (GLOBAL_POSITION_INT is converted around
+    it); seed: the run's, for the sensing noise of the vehicles whose rule it hosts."""
+
+    vehicles: int
+    sim: SimParams = field(default_factory=SimParams)
+    lockstep: bool = False
+    slot_rate: float = DEFAULT_SLOT_RATE
+    lost_after_s: float = LOST_AFTER_S
+    wait_s: float | None = None
+    retry_s: float = 0.25
+    on_loss: LossPolicy = LossPolicy.REPLAN
+    min_vehicles: int | None = None
+    admit_after_s: float = ADMIT_AFTER_S
+    origin: Origin = DEFAULT_ORIGIN
+    seed: int = 0

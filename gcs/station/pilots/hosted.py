@@ -1,0 +1,219 @@
+"""The pilot of stock autopilots (PX4, ArduPilot: `px4`, `ardupilot`), which fly position
+setpoints and know nothing of our dialect: the station hosts their follower rule (docs/
+processes.md, "Vehicle kinds").
+
+Recognised: a HEARTBEAT that names the kind's autopilot, no FORMATION_STATE for KIND_WAIT_S since
+the vehicle was found, and a reported position.
+
+Each hosted vehicle has a model in the station: a `vehicle_sim.vehicle.Vehicle`, the very logic
+an own-rule vehicle runs, fed what the station would send that vehicle (its orders, its
+neighbours' relayed states, ticks). Every slot the models of a kind's flying vehicles decide
+together (`decide_together`: one call of `slot_moves`, the noise keyed by each one's id and the
+run's seed, as the batch simulator draws it). The station sends each autopilot its model's new
+position as a SET_POSITION_TARGET_LOCAL_NED, streamed every SETPOINT_PERIOD_S, and takes each
+model's FORMATION_STATE (packed under the hosted vehicle's system id and network, signed with the
+station's key if it signs) as if the vehicle had sent it, relaying it to its neighbours as any
+other. The model's echo of a setpoint order is what confirms the order.
+
+Positions: in real time a model starts each slot where its autopilot reports being; in lockstep
+it keeps its exact float64 position, and its decision is released only once the autopilot
+reports being within AT_SETPOINT_M of the setpoint, so the next tick waits for the flight.
+
+Before flying, a `Handshake` arms the autopilot and switches it to its setpoint mode; setpoints
+(the vehicle's position) stream from arming on, so PX4 finds a stream when asked for OFFBOARD.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from gcs.station.messages import pursues
+from gcs.station.pilots.handshake import Handshake, SetpointMode
+from gcs.station.pilots.pilot import Briefing, Pilot, Taken
+from gcs.station.swarm import Tracked
+from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect
+from protocol.messages import position_target
+from protocol.signing import keep_fresh, sign_outgoing
+from vehicle_sim.common import Arena
+from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
+
+KIND_WAIT_S = 2.5
+"""A PX4 or ArduPilot heartbeat with no FORMATION_STATE for this long is a stock autopilot: the
+station has asked it for a state twice by then, which our vehicles answer at once."""
+SETPOINT_PERIOD_S = 0.2
+"""Setpoints are re-sent this often (5 Hz): PX4 leaves OFFBOARD below 2 Hz, and refuses to enter
+it unless the latest setpoint is under 0.5 s old."""
+AT_SETPOINT_M = 0.05
+"""Lockstep: a hosted vehicle is at its setpoint within this distance (GLOBAL_POSITION_INT's
+1e-7 degrees are 1.1 cm; LOCAL_POSITION_NED's float32, under a millimetre in the arena)."""
+MODEL_ARENA = Arena((-1e7, -1e7), (1e7, 1e7))
+"""A model refuses no setpoint its autopilot would take: the autopilot checks its own arena."""
+KEPT = ("FORMATION_STATE", "POSITION_TARGET_LOCAL_NED")
+"""The models' answers the station uses: their states, and their echoes of setpoint orders."""
+
+
+@dataclass
+class Model:
+    """One hosted vehicle: the vehicle as the station knows it, its model, handshake, the setpoint
+    its autopilot flies, the order setpoint its model confirmed, and (lockstep) a decision waiting
+    for the autopilot to reach that setpoint."""
+
+    vehicle: Tracked
+    model: Vehicle
+    handshake: Handshake
+    encoder: dialect.MAVLink
+    setpoint: np.ndarray
+    sent_s: float = -math.inf
+    confirmed: tuple[float, float] | None = None
+    waiting: MAVLinkMessage | None = None
+
+    def packed(self, msg: MAVLinkMessage) -> MAVLinkMessage:
+        """msg as the vehicle would have sent it: packed under its system id."""
+        keep_fresh(self.encoder, time.time())
+        msg.pack(self.encoder)
+        self.encoder.seq = (self.encoder.seq + 1) % 256
+        return msg
+
+
+class Hosted(Pilot):
+    """A stock autopilot whose rule the station hosts; a kind names the mode it flies setpoints
+    in."""
+
+    mode: ClassVar[SetpointMode]
+
+    def __init__(self, briefing: Briefing) -> None:
+        super().__init__(briefing)
+        self.vehicles: dict[VehicleId, Model] = {}
+        self._signing_key = briefing.networks.links[0].signing_key
+
+    @classmethod
+    def recognises(cls, vehicle: Tracked, now: float) -> bool:
+        return vehicle.reported is not None and now - vehicle.found_s >= KIND_WAIT_S
+
+    def adopt(self, vehicle: Tracked, now: float) -> list[Taken]:
+        """A new model from where the autopilot reports being (a new one if it was hosted before
+        and came back); returns its first state."""
+        briefing = self.briefing
+        config = VehicleConfig(
+            vehicle.sysid,
+            vehicle.reported,
+            arena=MODEL_ARENA,
+            network=vehicle.network,
+            seed=briefing.seed,
+            rule=briefing.sim.rule,
+            lockstep=briefing.lockstep,
+            slot_rate=briefing.slot_rate,
+        )
+        model = Vehicle(config, now)
+        encoder = dialect.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=VEHICLE_COMPID)
+        if self._signing_key is not None:
+            sign_outgoing(encoder, self._signing_key, vehicle.network, time.time())
+        hosted = Model(vehicle, model, Handshake(self.mode, now), encoder, model.position.copy())
+        self.vehicles[vehicle.id] = hosted
+        return [(vehicle.id, hosted.packed(model.last_state))]
+
+    def drop(self, key: VehicleId) -> None:
+        self.vehicles.pop(key, None)
+
+    def failures(self) -> dict[VehicleId, str]:
+        return {s: h.handshake.failure for s, h in self.vehicles.items() if h.handshake.failure}
+
+    def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
+        if msg.get_type() == "COMMAND_ACK":
+            self.vehicles[vehicle.id].handshake.acknowledged(msg, now)
+
+    def ask(self, vehicle: Tracked, now: float) -> None:
+        """Nothing: its handshake arms it and sets its mode (`service`)."""
+
+    def ready(self, vehicle: Tracked) -> bool:
+        handshake = self.vehicles[vehicle.id].handshake
+        return vehicle.armed and vehicle.state is not None and handshake.done
+
+    def acknowledged(self, vehicle: Tracked, order: MAVLinkMessage) -> bool:
+        return pursues(vehicle.state, self.vehicles[vehicle.id].confirmed, order)
+
+    def order(self, vehicle: Tracked, order: MAVLinkMessage, now: float) -> list[Taken]:
+        """The order to the model; its state comes back, its echo confirms a setpoint."""
+        taken = []
+        for reply in self._deliver(self.vehicles[vehicle.id], order, now):
+            if reply.get_type() == "FORMATION_STATE":
+                taken.append((vehicle.id, reply))
+            else:
+                self.vehicles[vehicle.id].confirmed = (reply.x, reply.y)
+        return taken
+
+    def relay(
+        self, state: MAVLinkMessage, sender: VehicleId, receivers: Sequence[VehicleId], now: float
+    ) -> None:
+        for key in receivers:
+            self._deliver(self.vehicles[key], state, now)
+
+    def _deliver(self, hosted: Model, msg: MAVLinkMessage, now: float) -> list[MAVLinkMessage]:
+        """What the station sends this hosted vehicle, given to its model; its answers."""
+        return [hosted.packed(m) for m in hosted.model.handle(msg, now) if m.get_type() in KEPT]
+
+    def slot(
+        self, vehicles: Sequence[Tracked], tick: MAVLinkMessage | None, now: float
+    ) -> list[Taken]:
+        """The models decide together. Real time: from where their autopilots report being, and
+        their states come back at once. Lockstep: those the tick asked, from their exact
+        positions; their states come back from `service` once they are there."""
+        models = [self.vehicles[vehicle.id] for vehicle in vehicles]
+        if self.briefing.lockstep:
+            for hosted in models:
+                self._deliver(hosted, tick, now)
+            chosen = [h for h in models if h.model.decision_owed]
+        else:
+            chosen = [h for h in models if h.vehicle.reported]
+            for hosted in chosen:
+                hosted.model.position = np.array(hosted.vehicle.reported, dtype=float)
+        if not chosen:
+            return []
+        states = decide_together([h.model for h in chosen], now)
+        taken = []
+        for hosted, state in zip(chosen, states, strict=True):
+            hosted.setpoint = hosted.model.position.copy()
+            self._stream(hosted, now, force=True)
+            if self.briefing.lockstep:
+                hosted.waiting = hosted.packed(state)
+            else:
+                taken.append((hosted.vehicle.id, hosted.packed(state)))
+        return taken
+
+    def remind(self, vehicles: Sequence[Tracked], tick: MAVLinkMessage) -> None:
+        """Nothing: a model's decision waits for its autopilot, not for the tick."""
+
+    def service(self, now: float) -> list[Taken]:
+        """Commands and setpoints due (the setpoint mode asked again if the vehicle left it); a
+        model flies only while its handshake is done; lockstep decisions whose vehicle reached
+        its setpoint."""
+        taken = []
+        for key, hosted in self.vehicles.items():
+            vehicle, handshake = hosted.vehicle, hosted.handshake
+            handshake.heartbeat(vehicle.custom_mode, vehicle.beat_s, now)
+            hosted.model.armed = handshake.done
+            command = handshake.due(vehicle.sysid, now)
+            if command is not None:
+                self.networks.send(command, key)
+            if handshake.failure is None:
+                self._stream(hosted, now)
+            if hosted.waiting is not None and _at(vehicle.reported, hosted.setpoint):
+                taken.append((key, hosted.waiting))
+                hosted.waiting = None
+        return taken
+
+    def _stream(self, hosted: Model, now: float, force: bool = False) -> None:
+        if force or now - hosted.sent_s >= SETPOINT_PERIOD_S:
+            x, y = (float(v) for v in hosted.setpoint)
+            self.networks.send(position_target(hosted.model.sysid, x, y), hosted.vehicle.id)
+            hosted.sent_s = now
+
+
+def _at(position: tuple[float, float] | None, setpoint: np.ndarray) -> bool:
+    return position is not None and math.dist(position, setpoint) <= AT_SETPOINT_M

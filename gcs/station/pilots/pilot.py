@@ -1,0 +1,101 @@
+"""The interface every vehicle kind's pilot implements (`Pilot`), and what pilots are given."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import ClassVar
+
+from gcs.evaluation.report import SimParams
+from gcs.station.swarm import Tracked, VehicleKind
+from protocol.mavlink import MAVLinkMessage, VehicleId
+from protocol.networks import Networks
+
+Taken = tuple[VehicleId, MAVLinkMessage]
+"""A FORMATION_STATE a pilot made for one of its vehicles (a hosted model's decision), for the
+station to take as if that vehicle had sent it."""
+
+
+@dataclass(frozen=True)
+class Briefing:
+    """What every pilot of a station is given: the run's rule and seed, its clock (lockstep or
+    real time at slot_rate) and the station's links."""
+
+    sim: SimParams
+    seed: int
+    lockstep: bool
+    slot_rate: float
+    networks: Networks
+
+
+class Pilot(ABC):
+    """Everything the station does for the vehicles of one kind: one pilot per kind and station.
+    `recognises` and `adopt` make a vehicle its own; the station then asks it to bring the vehicle
+    to flight (`ask`, `service`) until it is `ready`, gives it its `order` for the phase, relays it
+    the states it senses (`relay`) and runs its `slot`s."""
+
+    kind: ClassVar[VehicleKind]
+
+    def __init__(self, briefing: Briefing) -> None:
+        self.briefing = briefing
+        self.networks = briefing.networks
+
+    @classmethod
+    def recognises(cls, vehicle: Tracked, now: float) -> bool:
+        """Whether a vehicle of no kind yet, whose HEARTBEAT names this kind's autopilot, is of
+        this kind by now."""
+        return False
+
+    def adopt(self, vehicle: Tracked, now: float) -> list[Taken]:
+        """Fly this vehicle from now on; returns what it says first."""
+        return []
+
+    @abstractmethod
+    def drop(self, key: VehicleId) -> None:
+        """The vehicle was lost: if it comes back, it is told apart anew."""
+
+    def failures(self) -> dict[VehicleId, str]:
+        """Its vehicles that will not fly (refused to, or never answered), and why."""
+        return {}
+
+    @abstractmethod
+    def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
+        """A frame from one of its vehicles, after the swarm's bookkeeping."""
+
+    def service(self, now: float) -> list[Taken]:
+        """Every turn of the station's loop: the work due for its vehicles."""
+        return []
+
+    @abstractmethod
+    def ask(self, vehicle: Tracked, now: float) -> None:
+        """Bring a vehicle that is not ready yet to flight (asked every round until it is)."""
+
+    @abstractmethod
+    def ready(self, vehicle: Tracked) -> bool:
+        """Whether the vehicle can fly a phase."""
+
+    @abstractmethod
+    def acknowledged(self, vehicle: Tracked, order: MAVLinkMessage) -> bool:
+        """Whether the vehicle pursues this order (`gcs.station.messages.acknowledged`)."""
+
+    @abstractmethod
+    def order(self, vehicle: Tracked, order: MAVLinkMessage, now: float) -> list[Taken]:
+        """Send the vehicle its order for the phase (again every ORDER_PERIOD_S)."""
+
+    @abstractmethod
+    def relay(
+        self, state: MAVLinkMessage, sender: VehicleId, receivers: Sequence[VehicleId], now: float
+    ) -> None:
+        """A vehicle's state to those of its vehicles that sense it or follow it."""
+
+    @abstractmethod
+    def slot(
+        self, vehicles: Sequence[Tracked], tick: MAVLinkMessage | None, now: float
+    ) -> list[Taken]:
+        """A slot of its flying vehicles: in lockstep it begins with this FORMATION_TICK, in
+        real time (tick None) the slot has ended."""
+
+    @abstractmethod
+    def remind(self, vehicles: Sequence[Tracked], tick: MAVLinkMessage) -> None:
+        """Lockstep: the tick again to those of its vehicles whose decision has not come."""
