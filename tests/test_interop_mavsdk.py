@@ -81,7 +81,10 @@ def at_start_around_the_origin(telemetry: Telemetry) -> None:
 
 
 def test_mavsdk_discovers_reads_arms_and_moves_the_vehicle(spawn):
-    with connected(spawn, 4, "--slot-rate=20") as (system, vehicle):
+    # MAVSDK is system 245, inside the vehicles' ids: the vehicle knows it for a ground station
+    # by its HEARTBEAT, so its failsafe (hold after 1 s without a GCS, land 1 s later) stays away.
+    failsafe = ("--gcs-timeout=1", "--land-after=1")
+    with connected(spawn, 4, "--slot-rate=20", *failsafe) as (system, vehicle):
         telemetry = Telemetry(system)
         wait_position(telemetry, *START, within=1e-3)
         at_start_around_the_origin(telemetry)
@@ -90,6 +93,8 @@ def test_mavsdk_discovers_reads_arms_and_moves_the_vehicle(spawn):
         offboard.set_position_ned(PositionNedYaw(GOAL[0], GOAL[1], 0.0, 90.0))
         offboard.start()
         wait_position(telemetry, *GOAL, within=2 * 300 / 128)
+        time.sleep(3.0)  # past both timeouts, MAVSDK streaming its setpoints
+        assert telemetry.armed()
         offboard.stop()
     report = vehicle.report()
     assert report["armed"] and report["refused"] == {}

@@ -802,8 +802,37 @@ def test_a_gcs_heartbeat_alone_keeps_it_out_of_failsafe():
 def test_relayed_states_and_frames_from_vehicles_do_not_count_as_a_gcs():
     vehicle = flying()
     send(vehicle, state_of(300.0, 300.0), now=2.5, source=2)  # relayed: its vehicle's sysid
-    send(vehicle, GCS_BEAT, now=2.5, source=3)
+    send(vehicle, make(3).heartbeat(), now=2.5, source=3)  # a quadrotor's beat
     assert told(vehicle.watchdog(3.01)) == [(HOLDING, dialect.MAV_SEVERITY_WARNING)]
+    assert vehicle.stations == set()
+
+
+MAVSDK_SYSID = 245
+"""MAVSDK's default system id, inside the vehicles' 1..250."""
+
+
+def test_a_gcs_is_known_by_its_heartbeat_whatever_its_system_id():
+    vehicle = arm(make())
+    send(vehicle, GCS_BEAT, now=0.5, source=MAVSDK_SYSID)
+    for k in range(1, 60):  # setpoints at 5 Hz for 12 s: past the GCS timeout and land-after
+        now = 0.5 + k / 5
+        send(vehicle, position_target(1, *FAR), now=now, source=MAVSDK_SYSID)
+        assert vehicle.watchdog(now + 0.01) == [], now
+    assert vehicle.stations == {MAVSDK_SYSID} and vehicle.failsafe.holding is None
+    assert vehicle.armed and moves(vehicle, 12.5)
+
+
+def test_orders_and_ticks_from_a_system_that_beats_as_a_gcs_are_taken():
+    vehicle = arm(make(lockstep=True))
+    send(vehicle, follow(1, 0, *FAR), now=0.1, source=MAVSDK_SYSID)
+    assert vehicle.refused["order from a vehicle"] == 1 and vehicle.goal is None
+    send(vehicle, GCS_BEAT, now=0.2, source=MAVSDK_SYSID)
+    send(vehicle, follow(1, 0, *FAR), now=0.3, source=MAVSDK_SYSID)
+    assert vehicle.goal is not None and vehicle.goal.target == FAR
+    decided = send(vehicle, tick(0, phase=1), now=0.4, source=MAVSDK_SYSID)
+    assert types(decided) == ["FORMATION_STATE"] and vehicle.refused["tick from a vehicle"] == 0
+    send(vehicle, state_of(300.0, 300.0), now=0.5, source=MAVSDK_SYSID)
+    assert vehicle.refused["state from a non-vehicle"] == 1
 
 
 @pytest.mark.parametrize(

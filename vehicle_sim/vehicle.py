@@ -107,6 +107,9 @@ class Vehicle(CommonVehicle):
         """With the rule's latch: arrived at a fixed goal, it stays put (as the batch's held)."""
         self._seen: dict[int, Seen] = {}
         self._round = 0
+        self.stations: set[int] = set()
+        """The system ids whose HEARTBEAT said MAV_TYPE_GCS: ground stations, whatever their id
+        (MAVSDK's is 245, inside the vehicles' 1..250)."""
         self.failsafe = Failsafe(config.failsafe, now, time_setpoints=not config.lockstep)
         self.last_state = self._pending_state()
         self._last_decided = self.last_state
@@ -140,11 +143,20 @@ class Vehicle(CommonVehicle):
 
     def handle(self, msg: MAVLinkMessage, now: float) -> Reply:
         """As `receive`, but a decision a FORMATION_TICK asks for is left owed (`decision_owed`),
-        for `decide_together` with others. Any frame from a ground station (a system id not a
-        vehicle's; relayed states keep their vehicle's) keeps the failsafe away."""
-        if not is_vehicle_sysid(msg.get_srcSystem()):
+        for `decide_together` with others. Any frame from a ground station keeps the failsafe
+        away."""
+        if msg.get_type() == "HEARTBEAT" and msg.type == dialect.MAV_TYPE_GCS:
+            self.stations.add(msg.get_srcSystem())
+        if self._from_station(msg):
             self.failsafe.heard(now)
         return super().handle(msg, now)
+
+    def _from_station(self, msg: MAVLinkMessage) -> bool:
+        """Whether msg comes from a ground station: a system id no vehicle has, or one that
+        beats as a GCS. A relayed state keeps its vehicle's id, so it is not one (unless that
+        id is a station's: then it is refused as a state from a non-vehicle)."""
+        sysid = msg.get_srcSystem()
+        return not is_vehicle_sysid(sysid) or sysid in self.stations
 
     def _take(self, goal: Goal) -> Reply:
         """Adopt a goal; a new one is announced with a PENDING state (no move decided for it)."""
@@ -171,7 +183,7 @@ class Vehicle(CommonVehicle):
     def _on_follow(self, msg: MAVLinkMessage, now: float) -> Reply:
         if msg.target_system != self.sysid:
             return []
-        if is_vehicle_sysid(msg.get_srcSystem()):
+        if not self._from_station(msg):
             self.refused["order from a vehicle"] += 1
             return []
         if msg.phase < self.newest_phase:
@@ -194,7 +206,7 @@ class Vehicle(CommonVehicle):
         return self._resume(now) + self._take(goal)
 
     def _on_tick(self, msg: MAVLinkMessage, now: float) -> Reply:
-        if is_vehicle_sysid(msg.get_srcSystem()):
+        if not self._from_station(msg):
             self.refused["tick from a vehicle"] += 1
             return []
         if not self.config.lockstep:
@@ -212,7 +224,7 @@ class Vehicle(CommonVehicle):
         source = vehicle_id(msg.network, msg.get_srcSystem())
         if source == self.config.vehicle_id:
             return []
-        if not is_vehicle_sysid(msg.get_srcSystem()):
+        if self._from_station(msg):
             self.refused["state from a non-vehicle"] += 1
         elif not (math.isfinite(msg.next_x) and math.isfinite(msg.next_y)):
             self.refused["state not finite"] += 1
