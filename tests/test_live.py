@@ -248,8 +248,8 @@ def test_live_on_a_port_in_use_is_one_line_and_status_2(tmp_path, monkeypatch):
     with socket.create_server(("127.0.0.1", 0)) as taken:
         port = taken.getsockname()[1]
         for command in (
-            ["gcs", "--listen", "udpin:127.0.0.1:0", "--vehicles", "2"],
-            ["launch", "--vehicles", "2"],
+            ["gcs", "--listen", "udpin:127.0.0.1:0", "--vehicles", "4"],
+            ["launch", "--vehicles", "4"],
         ):
             done = formation(*command, "--live", f"127.0.0.1:{port}")
             assert done.returncode == 2

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -165,6 +166,38 @@ def test_a_scenario_step_names_its_tree(tmp_path):
     path.write_text(json.dumps({"steps": [{"formation": "square", "tree": "chain"}]}))
     with pytest.raises(InputError, match="steps.json step 1: tree must be one of star, paper"):
         load_scenario(path)
+
+
+@pytest.mark.parametrize(
+    ("steps", "vehicles", "problem"),
+    [
+        ([{"formation": "circle"}, {"formation": "hexagon"}], 15, "step 2: cannot read hexagon"),
+        ([{"formation": "line"}, {"formation": "square"}], 3, "step 2: a square needs at least 4"),
+        (
+            [{"formation": "line", "mode": "leader", "leader": 15}],
+            15,
+            "step 1: leader must be a robot",
+        ),
+        (
+            [{"formation": "line", "mode": "leader", "leader": "a"}],
+            15,
+            "step 1: leader must be a robot",
+        ),
+    ],
+    ids=["unknown-shape", "too-few", "leader-past-the-swarm", "leader-not-an-index"],
+)
+def test_a_scenario_is_checked_whole_when_loaded(tmp_path, steps, vehicles, problem):
+    path = tmp_path / "later.json"
+    path.write_text(json.dumps({"vehicles": vehicles, "steps": steps}))
+    with pytest.raises(InputError, match=f"^scenario later {problem}"):
+        load_scenario(path)
+
+
+def test_a_scenario_is_checked_again_for_another_swarm_size():
+    scenario = Scenario("lines", 4, AREA, (Step("line"), Step("square")))
+    assert dataclasses.replace(scenario, vehicles=9).vehicles == 9
+    with pytest.raises(InputError, match="^scenario lines step 2: a square needs at least 4"):
+        dataclasses.replace(scenario, vehicles=3)
 
 
 def test_an_unknown_tree_is_refused_by_the_planner(start):

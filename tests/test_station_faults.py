@@ -81,14 +81,14 @@ def test_a_holed_phase_drops_the_lost_vehicles_goal_and_renumbers_its_leader():
 
 
 def test_the_smallest_swarm_is_what_every_formation_of_the_scenario_allows(tmp_path):
-    def smallest(*shapes: str) -> int:
-        return minimum_vehicles(Scenario("s", 15, 5000.0, tuple(Step(s) for s in shapes)))
+    def smallest(*shapes: str, vehicles: int = 15) -> int:
+        return minimum_vehicles(Scenario("s", vehicles, 5000.0, tuple(Step(s) for s in shapes)))
 
     assert smallest("line") == 2
     assert smallest("line", "square") == 4
     slots = tmp_path / "five.json"
     slots.write_text("[[0, 0], [10, 0], [0, 10], [10, 10], [5, 5]]")
-    assert smallest("line", str(slots)) == 5  # a slots file cannot be rebuilt for fewer
+    assert smallest("line", str(slots), vehicles=5) == 5  # a slots file: its size, no fewer
 
 
 def test_a_flapping_vehicle_waits_twice_as_long_each_time_it_is_lost_up_to_a_bound():

@@ -31,10 +31,27 @@ class Step:
 
 @dataclass(frozen=True)
 class Scenario:
+    """Steps flown by a swarm of `vehicles` in `area`; checked whole when made (InputError
+    naming the step): every step's formation can be made for the swarm and its leader, an index
+    of a robot, is one of it."""
+
     name: str
     vehicles: int
     area: float
     steps: tuple[Step, ...]
+
+    def __post_init__(self) -> None:
+        for number, step in enumerate(self.steps, 1):
+            where = f"scenario {self.name} step {number}"
+            try:
+                self.formation(step)
+            except InputError as exc:
+                raise InputError(f"{where}: {exc}") from None
+            leader = step.leader
+            if leader is not None and not (isinstance(leader, int) and 0 <= leader < self.vehicles):
+                raise InputError(
+                    f"{where}: leader must be a robot index 0 to {self.vehicles - 1}, got {leader}"
+                )
 
     def formation(self, step: Step) -> formations.Formation:
         return formations.make(step.formation, self.vehicles, self.area)
