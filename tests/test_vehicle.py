@@ -8,20 +8,22 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 from itertools import pairwise
 
 import pytest
-from harness import from_system
+from harness import TIMEOUT_S, from_system
 
 from gcs.cli import main
 from protocol.errors import InputError
 from protocol.link import EVERYONE, Received
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import heartbeat, position_target
+from protocol.signing import Parser
 from vehicle_sim.common import Arena
 from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.params import RuleParams
-from vehicle_sim.process import serve
+from vehicle_sim.process import open_link, serve, until_stopped
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 START = (10.0, 20.0)
@@ -1118,3 +1120,27 @@ def test_serve_counts_the_frames_that_queued_up_while_it_was_stalled():
     vehicle = make(slot_rate=4.0, telemetry_rate=8.0)
     serve(vehicle, link, running=running, clock=link.clock)
     assert stalls and link.sent_at("STATUSTEXT") == [] and vehicle.failsafe.holding is None
+
+
+def test_a_sigterm_that_lands_in_the_parser_still_stops_the_vehicle(monkeypatch, hub):
+    """The parser's guard against untrusted bytes catches every Exception: the signal's Stopped
+    must pass through it (before, a SIGTERM there was swallowed and the process flew on)."""
+    parse = Parser.parse_char
+
+    def signalled(self, data):
+        signal.raise_signal(signal.SIGTERM)  # arrives while the frame is parsed
+        return parse(self, data)
+
+    config = VehicleConfig(sysid=1, start=START)
+    link = open_link(config, f"udpout:127.0.0.1:{hub.port}")
+    link.send(heartbeat(dialect.MAV_TYPE_QUADROTOR))
+    assert hub.poll(TIMEOUT_S)  # the hub learns the vehicle's address
+    hub.send(GCS_BEAT, to=1)
+    before = signal.getsignal(signal.SIGTERM)
+    with until_stopped():
+        monkeypatch.setattr(Parser, "parse_char", signalled)
+        link.poll(TIMEOUT_S)
+        pytest.fail("the SIGTERM during parsing was swallowed")
+    monkeypatch.undo()
+    assert signal.getsignal(signal.SIGTERM) == before
+    link.close()

@@ -32,8 +32,10 @@ MAX_WAIT_S = 0.5
 """The loop looks at `running` at least this often."""
 
 
-class Stopped(Exception):
-    """SIGTERM arrived."""
+class Stopped(BaseException):
+    """SIGTERM arrived. A BaseException, as KeyboardInterrupt is: raised wherever the signal
+    lands, it must not be taken for an error by the code it interrupts (the parser's guard
+    against untrusted bytes catches every Exception)."""
 
 
 def _stop(signum: int, frame: object) -> None:
