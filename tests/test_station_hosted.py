@@ -180,6 +180,8 @@ def test_plain_vehicles_alone_in_lockstep_end_where_the_batch_simulator_ends(fle
     events = Events()
     station = Station(hub, config, events)
     results = station.run(scenario)
+    # At once: a stock PX4 leaves OFFBOARD 1 s after its setpoints stop, as they do now.
+    modes = [v.mode for v in vehicles]
     runs = simulate_scenario(start, scenario, SimParams(rule), seed)
     assert [r.report.slots for r in results] == [run.report.slots for run in runs]
     assert all(r.report.reached and r.report.collisions == 0 for r in results)
@@ -189,7 +191,7 @@ def test_plain_vehicles_alone_in_lockstep_end_where_the_batch_simulator_ends(fle
     assert np.abs(flown - runs[-1].trajectory[-1]).max() < 1e-3
     kinds = {e["vehicle"]: e["kind"] for e in events.of(EventKind.VEHICLE_KIND)}
     assert kinds == {1: "px4", 2: "ardupilot", 3: "px4", 4: "px4"}
-    assert [v.mode for v in vehicles] == ["OFFBOARD", "GUIDED", "OFFBOARD", "OFFBOARD"]
+    assert modes == ["OFFBOARD", "GUIDED", "OFFBOARD", "OFFBOARD"]
 
 
 def test_a_mixed_swarm_in_real_time_flies_a_circle_and_a_line_without_collision(fleet, hub):
