@@ -27,7 +27,7 @@ from vehicle_sim.autopilot import (
     PlainConfig,
     PlainVehicle,
 )
-from vehicle_sim.common import Arena
+from vehicle_sim.setpoints import Arena
 
 START = (10.0, 20.0)
 GOAL = (40.0, 60.0)  # 50 m away: 3-4-5

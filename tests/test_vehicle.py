@@ -20,10 +20,10 @@ from protocol.link import EVERYONE, Received
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import heartbeat, position_target
 from protocol.signing import Parser
-from vehicle_sim.common import Arena
 from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.params import RuleParams
 from vehicle_sim.process import open_link, serve, until_stopped
+from vehicle_sim.setpoints import Arena
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 START = (10.0, 20.0)

@@ -26,15 +26,13 @@ from protocol.mavlink import TYPE_MASK_POSITION_YAW, MAVLinkMessage, dialect
 from protocol.messages import statustext
 from vehicle_sim.common import (
     ACCEPTED,
-    SETPOINT_MASKS,
     TELEMETRY_IDS,
     CommonConfig,
     CommonVehicle,
     Reply,
-    setpoint_problem,
-    target_echo,
 )
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
+from vehicle_sim.setpoints import SETPOINT_MASKS, setpoint_problem, target_echo
 
 MAX_SPEED = 12.0
 """m/s: PX4's MPC_XY_VEL_MAX default, the fastest it flies to a position setpoint."""

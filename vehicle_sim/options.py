@@ -25,9 +25,10 @@ from protocol.mavlink import (
 from protocol.signing import key_from_hex
 from vehicle_sim import paper
 from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED
-from vehicle_sim.common import BEAT_IDS, TELEMETRY_IDS, Arena
+from vehicle_sim.common import BEAT_IDS, TELEMETRY_IDS
 from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.params import RuleParams
+from vehicle_sim.setpoints import Arena
 
 SWARM_TELEMETRY_RATE = 500.0
 """LOCAL_POSITION_NED per second from the whole swarm at most, by default: Skybrush's 250 drones

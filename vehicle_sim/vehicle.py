@@ -33,12 +33,11 @@ from vehicle_sim.common import (
     CommonVehicle,
     Reply,
     check_rate,
-    setpoint_problem,
-    target_echo,
 )
 from vehicle_sim.failsafe import Failsafe, FailsafeTimes, Transition
 from vehicle_sim.follower_rule import Neighbours, forgotten, holds, slot_moves, too_stale
 from vehicle_sim.params import RuleParams
+from vehicle_sim.setpoints import setpoint_problem, target_echo
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from gcs.station.swarm import Tracked
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect
 from protocol.messages import position_target
 from protocol.signing import keep_fresh, sign_outgoing
-from vehicle_sim.common import Arena
+from vehicle_sim.setpoints import Arena
 from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
 
 KIND_WAIT_S = 2.5
