@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from gcs.cli import main
 from gcs.recording.reader import read_recording
 from gcs.recording.wire import network_of_flags
-from gcs.station.swarm import REFUSED_OTHER_NETWORK, Swarm
+from gcs.station.swarm import Heard, Swarm
 from protocol.errors import InputError
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect, vehicle_id
@@ -179,6 +179,6 @@ def test_the_station_refuses_a_state_that_names_another_network():
     beat = heartbeat(dialect.MAV_TYPE_QUADROTOR)
     beat.pack(dialect.MAVLink(None, srcSystem=1, srcComponent=VEHICLE_COMPID))
     swarm.heard(beat, 0.0, network=1)
-    assert swarm.heard(state_from(0, 1, 5.0), 0.1, network=1)[0] == REFUSED_OTHER_NETWORK
+    assert swarm.heard(state_from(0, 1, 5.0), 0.1, network=1)[0] == Heard.OTHER_NETWORK
     assert swarm.heard(state_from(1, 1, 5.0), 0.2, network=1)[0] is None
     assert swarm.vehicles[257].state.x == 5.0

@@ -22,7 +22,7 @@ from gcs.station import Station, StationConfig, StationError
 from gcs.station.membership import LossPolicy
 from gcs.station.messages import acknowledged, order_messages
 from gcs.station.observer import EventKind, NullObserver
-from gcs.station.swarm import REFUSED_NOT_FINITE, REFUSED_UNKNOWN, Swarm
+from gcs.station.swarm import Heard, Swarm
 from protocol.mavlink import StateFlag, dialect
 from protocol.messages import heartbeat, position_target
 from vehicle_sim.paper import random_start
@@ -57,7 +57,7 @@ def test_a_vehicle_is_found_by_its_first_heartbeat_and_armed_by_its_heartbeats()
 def test_a_gcs_heartbeat_or_a_state_from_an_unknown_system_finds_nobody():
     swarm = Swarm()
     assert swarm.heard(from_system(heartbeat(dialect.MAV_TYPE_GCS), 4), 0.0) == (None, None)
-    assert swarm.heard(state(5), 0.0) == (REFUSED_UNKNOWN, None)
+    assert swarm.heard(state(5), 0.0) == (Heard.UNKNOWN, None)
     assert swarm.vehicles == {}
 
 
@@ -66,7 +66,7 @@ def test_a_non_finite_state_is_refused_and_the_last_good_one_kept():
     swarm.heard(vehicle_heartbeat(2), 0.0)
     swarm.heard(state(2, x=5.0, y=6.0), 0.1)
     news, _ = swarm.heard(state(2, x=math.nan), 0.2)
-    assert news == REFUSED_NOT_FINITE
+    assert news == Heard.NOT_FINITE
     assert swarm.vehicles[2].position == (5.0, 6.0)
 
 

@@ -46,14 +46,6 @@ class Heard(StrEnum):
     vehicle's (a vehicle started with the wrong --network)."""
 
 
-REFUSED_UNKNOWN, REFUSED_NOT_FINITE, REFUSED_OTHER_NETWORK = (
-    Heard.UNKNOWN,
-    Heard.NOT_FINITE,
-    Heard.OTHER_NETWORK,
-)
-"""The refusals by the names their callers and tests know them by."""
-
-
 @dataclass
 class Tracked:
     """One vehicle, by swarm-wide id (`protocol.mavlink.vehicle_id`: its network and system id).
