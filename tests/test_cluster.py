@@ -24,6 +24,8 @@ LOOPBACK = ["--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"]
 QUICK = ["experiment", "cost-comparison", "--quick"]
 SWEEP = ["experiment", "sweep", "--vary", "sigma=0.5:2:3", "--vary", "vehicles=6,9"]
 SWEEP += ["--trials", "2"]
+# A progress line, as printed once per tenth of a batch when stderr is not a terminal.
+PROGRESS = re.compile(r"\S.* {2}\[#* *\] {2}\d+/\d+ +\d+% {2}\d+ s, about (\d+|nan) s left")
 
 
 class Cluster:
@@ -140,6 +142,14 @@ def test_the_trials_of_a_worker_killed_mid_run_are_run_again_elsewhere(
     assert sorted({int(row.split(",")[0]) for row in rows}) == list(range(12))
 
 
+def error_after_progress(lines: list[str]) -> str:
+    """The one error line a failed run ends with; trials finished before the failure may have
+    printed progress lines first, and nothing else may come (no traceback, no log)."""
+    *progress, error = lines
+    assert all(PROGRESS.fullmatch(line) for line in progress), lines
+    return error
+
+
 def test_a_trial_given_up_and_a_lost_scheduler_are_one_line_and_exit_2(
     monkeypatch, spawn, tmp_path
 ):
@@ -152,7 +162,7 @@ def test_a_trial_given_up_and_a_lost_scheduler_are_one_line_and_exit_2(
         cluster.when_busy(run)
         cluster.children[1].process.kill()
         assert run.wait() == 2
-        (line,) = run.stderr.lines
+        line = error_after_progress(run.stderr.lines)
         assert line.startswith(
             f"formation experiment: error: the Dask cluster at {cluster.address} gave a trial up: "
         ), line
@@ -161,9 +171,9 @@ def test_a_trial_given_up_and_a_lost_scheduler_are_one_line_and_exit_2(
         cluster.when_busy(run)
         cluster.children[0].process.kill()
         assert run.wait() == 2
-        assert run.stderr.lines == [
+        assert error_after_progress(run.stderr.lines) == (
             f"formation experiment: error: the Dask cluster at {cluster.address} dropped the trials"
-        ]
+        )
     finally:
         cluster.close()
 
