@@ -13,6 +13,7 @@ import numpy as np
 
 from gcs.evaluation.report import SimParams
 from gcs.planning import formations
+from gcs.planning.assignment import check_plannable
 from gcs.planning.formations import TREES, Tree
 from gcs.planning.modes import MODES, Mode
 from gcs.planning.positions import load_positions
@@ -93,10 +94,10 @@ def formation_and_start(args: argparse.Namespace) -> tuple[formations.Formation,
             raise InputError(
                 f"--vehicles {args.vehicles} but {args.positions} has {len(start)} positions"
             )
-        n = len(start)
+        n = check_plannable(len(start))
     else:
         n = size_at_least(paper.VEHICLES if args.vehicles is None else args.vehicles, 1)
-        start = paper.random_start(n, args.seed, side=paper.start_side_for(n))
+        start = paper.random_start(check_plannable(n), args.seed, side=paper.start_side_for(n))
     return formations.make(args.formation, n, area_of(args, n)), start
 
 

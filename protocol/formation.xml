@@ -59,5 +59,9 @@
       <extensions/>
       <field type="uint8_t" name="network">Network of the sender, where a ground station serves several MAVLink networks and relays states between them: the vehicle is (network, source system ID). 0 for the first network, the only one of a swarm of up to 250.</field>
     </message>
+    <message id="54003" name="FORMATION_CLOCK">
+      <description>The pace of the real-time slot clock (GCS to all vehicles, with every GCS HEARTBEAT and at once when it changes): each vehicle decides its move every 1 / slot_rate seconds. A ground station that falls behind real time lowers the rate, and raises it again when it has room; the rule per slot is unchanged, so the swarm moves slower, never differently. Not sent in lockstep, where FORMATION_TICK paces the slots.</description>
+      <field type="float" name="slot_rate" units="Hz">Real-time slots per second the swarm decides at.</field>
+    </message>
   </messages>
 </mavlink>

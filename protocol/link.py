@@ -12,6 +12,7 @@ A message goes out with `send(msg, to=...)`, a batch sharing datagrams with
 """
 
 import socket
+import threading
 import time
 from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from types import MappingProxyType
@@ -56,6 +57,8 @@ class Link:
     ``impairment`` loses and delays datagrams both ways, each frame in a datagram of its own
     (`protocol.impaired_socket`); delays are in real (monotonic) seconds, so a caller must call
     poll() or send() often for held datagrams to leave on time.
+    A thread may send while another receives or sends (a station's heartbeat keeps its period
+    while its loop is busy); one thread receives.
     ``receive_buffer`` is the SO_RCVBUF asked for (`receive_buffer_for`), what queues while the
     caller is busy; ``receive_buffer_bytes`` is what the kernel granted. ``network`` tags what it
     receives, for a station that serves several (`protocol.networks`).
@@ -97,6 +100,10 @@ class Link:
         self._book = AddressBook(self.endpoint, remote, self.stats)
         self._receiver = Receiver(self._mav, self._tally, self._book, allowed_systems, network)
         self._outbox = Outbox(self._sock, self._mav, clock)
+        self._lock = threading.RLock()
+        """Held by every send (sequence numbers, signing state, relays held back) and socket
+        read, not while a datagram is parsed: a sending thread waits at most one send or
+        read."""
 
     # -- what it is and knows ---------------------------------------------------------------
 
@@ -176,10 +183,11 @@ class Link:
     def _read(self, received: list[Received]) -> None:
         """Take every datagram queued on the socket (at most MAX_DATAGRAMS_PER_POLL)."""
         for _ in range(MAX_DATAGRAMS_PER_POLL):
-            try:
-                data, peer = self._sock.recvfrom()
-            except BlockingIOError:
-                break
+            with self._lock:  # an impaired socket sends what is due as it reads
+                try:
+                    data, peer = self._sock.recvfrom()
+                except BlockingIOError:
+                    break
             self._receiver.datagram(data, peer, self._clock(), received)
 
     # -- sending ----------------------------------------------------------------------------
@@ -188,17 +196,19 @@ class Link:
         """Pack msg under our system id and send it to a system, an address or everyone known
         (`Recipient`; by default the udpout remote), one datagram per distinct address; returns
         the frame's bytes. Send failures are counted (`stats.send_errors`), not raised."""
-        addresses = self._book.resolve(to)
-        frame = self._outbox.pack(msg)
-        self._outbox.send([frame], addresses)
+        with self._lock:
+            addresses = self._book.resolve(to)
+            frame = self._outbox.pack(msg)
+            self._outbox.send([frame], addresses)
         return frame[0]
 
     def send_batch(self, messages: Sequence[MAVLinkMessage], *, to: Recipient = None) -> None:
         """As `send` for each message, but packed into as few datagrams as they fit, as PX4
         sends what one turn of its loop has to send."""
         if messages:
-            addresses = self._book.resolve(to)
-            self._outbox.send([self._outbox.pack(msg) for msg in messages], addresses)
+            with self._lock:
+                addresses = self._book.resolve(to)
+                self._outbox.send([self._outbox.pack(msg) for msg in messages], addresses)
 
     def forward(
         self,
@@ -217,14 +227,16 @@ class Link:
         datagrams as they fit: a loaded station then makes one system call per receiver, not
         per frame and receiver."""
         origin = None if foreign else msg.get_srcSystem()
-        addresses = self._book.addresses(s for s in self._book.systems(to) if s != origin)
         frame = (bytes(msg.get_msgbuf()), msg)
-        if hold:
-            self._outbox.hold(frame, addresses)
-        else:
-            self._outbox.send([frame], addresses)
+        with self._lock:
+            addresses = self._book.addresses(s for s in self._book.systems(to) if s != origin)
+            if hold:
+                self._outbox.hold(frame, addresses)
+            else:
+                self._outbox.send([frame], addresses)
         return len(addresses)
 
     def flush(self) -> None:
         """Send the relays held back, each address's frames in order."""
-        self._outbox.flush()
+        with self._lock:
+            self._outbox.flush()

@@ -102,11 +102,12 @@ class Networks:
         network, sysid = network_of(vehicle)
         return self.links[network].send(msg, to=sysid)
 
-    def broadcast(self, msg: MAVLinkMessage, *, exclude: Collection[int] = ()) -> None:
-        """msg to every known system of every network but those in exclude (ids)."""
+    def broadcast(self, *messages: MAVLinkMessage, exclude: Collection[int] = ()) -> None:
+        """The messages to every known system of every network but those in exclude (ids), in
+        as few datagrams as they fit (`Link.send_batch`)."""
         left_out = _by_network(exclude)
         for link in self.links:
-            link.send(msg, to=Everyone(exclude=left_out.get(link.network, ())))
+            link.send_batch(messages, to=Everyone(exclude=left_out.get(link.network, ())))
 
     def forward(
         self, msg: MAVLinkMessage, *, network: int, vehicles: Iterable[int], hold: bool = False

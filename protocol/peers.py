@@ -68,7 +68,7 @@ class AddressBook:
     def systems(self, to: Iterable[int] | Everyone) -> Iterable[int]:
         """The system ids of to: these, or every known system but the excluded."""
         if isinstance(to, Everyone):
-            return [s for s in self.peers if s not in to.exclude]
+            return [s for s in list(self.peers) if s not in to.exclude]  # as a receive adds
         return to
 
     def resolve(self, to: Recipient) -> list[SockAddr]:

@@ -65,6 +65,10 @@ def test_plan_with_positions_file_and_plot(tmp_path):
         (["--positions", "/nonexistent/start.csv"], "cannot read"),
         (["--center", "1,nan"], "finite"),
         (["--formation", "hexagon"], "cannot read hexagon"),
+        (
+            ["--formation", "circle", "--vehicles", "100000000"],
+            "--vehicles 100000000: the largest swarm planned is 10000 vehicles",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, message):

@@ -25,7 +25,14 @@ from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from vehicle_sim import paper
 from vehicle_sim.command import vehicle_config
-from vehicle_sim.options import arena, default_starts, swarm_frame_rate, telemetry_rate_for
+from vehicle_sim.options import (
+    SLOT_RATES,
+    arena,
+    default_starts,
+    slot_rate_for,
+    swarm_frame_rate,
+    telemetry_rate_for,
+)
 from vehicle_sim.params import RuleParams
 
 
@@ -120,6 +127,22 @@ def test_an_arena_corner_given_overrides_the_scaled_one():
     assert (arena(args).low, arena(args).high) == (paper.arena_for(60)[0], (50.0, 60.0))
 
 
+def test_the_slot_rate_by_default_keeps_the_swarms_decisions_bounded():
+    """The fastest of the rates a station steps through, up to 6 a second, at which the swarm
+    decides at most 1500 times a second; given, the rate wins."""
+    sizes = (15, 250, 251, 500, 1000, 4000)
+    assert [slot_rate_for(n) for n in sizes] == [6.0, 6.0, 5.0, 3.0, 1.5, 0.25]
+    for n in range(2, 4001):
+        assert slot_rate_for(n) in SLOT_RATES and slot_rate_for(n) <= 6.0
+        assert n * slot_rate_for(n) <= 1500.0 or slot_rate_for(n) == SLOT_RATES[-1]
+    parse = build_parser().parse_args
+    args = parse(["vehicles", "--count=3", "--vehicles=1000"])
+    assert vehicle_config(args, 1, (0.0, 0.0)).slot_rate == 1.5
+    args = parse(["vehicles", "--count=3", "--vehicles=1000", "--slot-rate=4"])
+    assert vehicle_config(args, 1, (0.0, 0.0)).slot_rate == 4.0
+    assert LaunchConfig(StationConfig(1000, slot_rate=slot_rate_for(1000))).swarm.slot_rate == 1.5
+
+
 def test_telemetry_keeps_the_swarms_total_rate_bounded():
     assert telemetry_rate_for(15) == 10.0  # the paper's swarm: unchanged
     assert [telemetry_rate_for(n) for n in (50, 100, 250)] == [10.0, 5.0, 2.0]
@@ -135,6 +158,16 @@ def test_telemetry_keeps_the_swarms_total_rate_bounded():
         (["vehicle", "--sysid=1", "--vehicles=0"], "--vehicles must be at least 1, got 0"),
         (["vehicles", "--count=2", "--vehicles=-3"], "--vehicles must be at least 1, got -3"),
         (["vehicle", "--sysid=1", "--telemetry-rate=0"], "--telemetry-rate must be > 0, got 0.0"),
+        *[
+            ([command, "--vehicles=4", f"--slot-rate={rate}", "--no-log"], problem)
+            for command in ("launch", "gcs")
+            for rate, problem in [
+                ("0", "--slot-rate must be > 0, got 0.0"),
+                ("-1", "--slot-rate must be > 0, got -1.0"),
+                ("nan", "--slot-rate must be > 0, got nan"),
+                ("inf", "--slot-rate must be > 0, got inf"),
+            ]
+        ],
     ],
 )
 def test_bad_swarm_options_are_one_line_and_status_2(argv, problem, capsys):

@@ -19,7 +19,12 @@ from protocol.mavlink import (
 from protocol.messages import heartbeat, position_target
 
 OUR_IDS = range(54000, 60000)
-FORMATION_MESSAGES = {"FORMATION_FOLLOW": 54000, "FORMATION_TICK": 54001, "FORMATION_STATE": 54002}
+FORMATION_MESSAGES = {
+    "FORMATION_FOLLOW": 54000,
+    "FORMATION_TICK": 54001,
+    "FORMATION_STATE": 54002,
+    "FORMATION_CLOCK": 54003,
+}
 
 
 def _our_xml() -> ET.Element:
@@ -116,6 +121,7 @@ def _one(link: Link):
         ),
         dialect.MAVLink_formation_follow_message(7, 0, 65535, 0, 1e6, -1e6),
         dialect.MAVLink_formation_tick_message(slot=4_000_000_000, phase=2),
+        dialect.MAVLink_formation_clock_message(slot_rate=1.5),
         dialect.MAVLink_formation_state_message(
             slot=17,
             phase=3,

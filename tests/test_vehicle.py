@@ -801,12 +801,21 @@ def test_a_gcs_heartbeat_alone_keeps_it_out_of_failsafe():
     assert vehicle.failsafe.holding is None and moves(vehicle, 29.99)
 
 
-def test_relayed_states_and_frames_from_vehicles_do_not_count_as_a_gcs():
+def test_another_vehicles_own_frames_do_not_count_as_a_gcs():
     vehicle = flying()
-    send(vehicle, state_of(300.0, 300.0), now=2.5, source=2)  # relayed: its vehicle's sysid
     send(vehicle, make(3).heartbeat(), now=2.5, source=3)  # a quadrotor's beat
     assert told(vehicle.watchdog(3.01)) == [(HOLDING, dialect.MAV_SEVERITY_WARNING)]
     assert vehicle.stations == set()
+
+
+def test_a_state_relayed_by_the_station_counts_as_the_station_being_there():
+    """Vehicles have no link to one another: a state that reached one was relayed by a station,
+    however busy that station is with anything else."""
+    vehicle = flying()
+    for second in range(1, 10):
+        send(vehicle, state_of(300.0, 300.0), now=float(second), source=2)
+        assert vehicle.watchdog(second + 0.99) == []
+    assert vehicle.failsafe.holding is None and vehicle.stations == set()
 
 
 MAVSDK_SYSID = 245

@@ -27,6 +27,7 @@ from vehicle_sim.options import (
     failsafe_times,
     point,
     rule_params,
+    slot_rate,
     swarm_size,
     telemetry_rate,
 )
@@ -74,7 +75,7 @@ def vehicle_config(args: argparse.Namespace, sysid: int, start) -> VehicleConfig
         seed=args.seed,
         rule=rule_params(args),
         lockstep=args.lockstep,
-        slot_rate=args.slot_rate,
+        slot_rate=slot_rate(args, swarm_size(args)),
         failsafe=failsafe_times(args),
     )
 

@@ -70,13 +70,17 @@ class Fleet:
         periods = {v.step_period for v in vehicles}
         if len(periods) != 1:
             raise InputError(f"a fleet keeps one clock, got slot periods {periods}")
-        (self.period,) = periods
-        """The slot period in real time; None in lockstep (a tick asks for each decision)."""
         self.vehicles = list(vehicles)
         self.members = [
             Member(v, link, Timer(now)) for v, link in zip(vehicles, links, strict=True)
         ]
         self.beat, self.slot = Timer(now + HEARTBEAT_PERIOD_S), Timer(now + (self.period or 0.0))
+
+    @property
+    def period(self) -> float | None:
+        """The slot period in real time, the first vehicle's (the station paces them all, by
+        FORMATION_CLOCK); None in lockstep (a tick asks for each decision)."""
+        return self.vehicles[0].step_period
 
     def start(self, now: float) -> None:
         for member in self.members:

@@ -35,6 +35,18 @@ SWARM_TELEMETRY_RATE = 500.0
 at 2 Hz on one MAVLink network. The station steers by FORMATION_STATE, not by this telemetry, so a
 larger swarm reports its positions less often rather than crowding the link."""
 
+SWARM_SLOT_RATE = 1500.0
+"""Decisions per second from the whole swarm at most, by default: two cores fly 250 vehicles at
+6 slots/s with room to spare, and not 1000 at 2 beside a busy process (docs/processes.md#overload).
+"""
+SLOT_RATES = (
+    *(100.0, 50.0, 40.0, 30.0, 20.0, 15.0, 12.0, 10.0, 8.0, 6.0, 5.0, 4.0, 3.0),
+    *(2.5, 2.0, 1.5, 1.0, 0.75, 0.5, 0.25),
+)
+"""The slot rates a swarm's default is one of (`slot_rate_for`), fastest first; a station that
+falls behind real time steps down them, and up again to the rate it was given
+(`gcs.station.pace`)."""
+
 
 def point(text: str) -> np.ndarray:
     """An "X,Y" option value as a finite 2-vector."""
@@ -149,9 +161,9 @@ def add_process_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--slot-rate",
         type=float,
-        default=DEFAULT_SLOT_RATE,
         metavar="HZ",
-        help=f"real-time slots per second (default {DEFAULT_SLOT_RATE:g})",
+        help=f"real-time slots per second (default {DEFAULT_SLOT_RATE:g}, lower in a swarm of "
+        f"more than {SWARM_SLOT_RATE / DEFAULT_SLOT_RATE:g}: at most {SWARM_SLOT_RATE:g} / N)",
     )
     parser.add_argument(
         "--impair",
@@ -190,6 +202,21 @@ def telemetry_rate(args: argparse.Namespace, n: int) -> float:
     rate = telemetry_rate_for(n) if args.telemetry_rate is None else args.telemetry_rate
     if not (math.isfinite(rate) and rate > 0):
         raise InputError(f"--telemetry-rate must be > 0, got {rate}")
+    return rate
+
+
+def slot_rate_for(n: int) -> float:
+    """The default slot rate of a swarm of n: the fastest of SLOT_RATES up to DEFAULT_SLOT_RATE
+    at which the whole swarm decides at most SWARM_SLOT_RATE times a second."""
+    fitting = (r for r in SLOT_RATES if r <= DEFAULT_SLOT_RATE and n * r <= SWARM_SLOT_RATE)
+    return next(fitting, SLOT_RATES[-1])
+
+
+def slot_rate(args: argparse.Namespace, n: int) -> float:
+    """--slot-rate, else the default for a swarm of n (InputError unless a finite rate > 0)."""
+    rate = slot_rate_for(n) if args.slot_rate is None else args.slot_rate
+    if not (math.isfinite(rate) and rate > 0):
+        raise InputError(f"--slot-rate must be > 0, got {rate}")
     return rate
 
 
@@ -371,7 +398,7 @@ class SwarmOptions:
             seed=args.seed,
             rule=rule_params(args),
             lockstep=args.lockstep,
-            slot_rate=args.slot_rate,
+            slot_rate=slot_rate(args, size),
             origin=args.origin,
             signing_key=args.signing_key,
             impairment=args.impair,

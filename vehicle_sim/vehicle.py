@@ -19,6 +19,7 @@ import numpy as np
 
 from protocol.mavlink import (
     DEFAULT_SLOT_RATE,
+    MAX_SLOT_RATE,
     MAVLinkMessage,
     StateFlag,
     dialect,
@@ -100,6 +101,8 @@ class Vehicle(CommonVehicle):
         super().__init__(config, now)
         self.slot = 0
         """The next slot to decide."""
+        self.slot_rate = config.slot_rate
+        """Real time: slots per second, the station's (FORMATION_CLOCK) once it gave one."""
         self.goal: Goal | None = None
         self.newest_phase = 0
         self._held = False
@@ -119,13 +122,14 @@ class Vehicle(CommonVehicle):
             "FORMATION_FOLLOW": self._on_follow,
             "FORMATION_TICK": self._on_tick,
             "FORMATION_STATE": self._on_state,
+            "FORMATION_CLOCK": self._on_clock,
         }
         self._commands[dialect.MAV_CMD_DO_SET_MODE] = self._set_mode
         self._requestable[dialect.MAVLINK_MSG_ID_FORMATION_STATE] = lambda t: self.last_state
 
     @property
     def slot_period(self) -> float:
-        return 1.0 / self.config.slot_rate
+        return 1.0 / self.slot_rate
 
     @property
     def step_period(self) -> float | None:
@@ -142,11 +146,11 @@ class Vehicle(CommonVehicle):
 
     def handle(self, msg: MAVLinkMessage, now: float) -> Reply:
         """As `receive`, but a decision a FORMATION_TICK asks for is left owed (`decision_owed`),
-        for `decide_together` with others. Any frame from a ground station keeps the failsafe
-        away."""
+        for `decide_together` with others. Any frame a ground station sent keeps the failsafe
+        away: its own, and the states it relays (vehicles have no link to one another)."""
         if msg.get_type() == "HEARTBEAT" and msg.type == dialect.MAV_TYPE_GCS:
             self.stations.add(msg.get_srcSystem())
-        if self._from_station(msg):
+        if self._from_station(msg) or msg.get_type() == "FORMATION_STATE":
             self.failsafe.heard(now)
         return super().handle(msg, now)
 
@@ -218,6 +222,19 @@ class Vehicle(CommonVehicle):
         self.slot = msg.slot
         self.decision_owed = True
         return resumed
+
+    def _on_clock(self, msg: MAVLinkMessage, now: float) -> Reply:
+        """Real time: decide at the station's pace from now on (docs/processes.md#overload)."""
+        if not self._from_station(msg):
+            self.refused["clock from a vehicle"] += 1
+            return []
+        if self.config.lockstep:
+            self.refused["clock in lockstep"] += 1
+            return []
+        if not (math.isfinite(msg.slot_rate) and 0 < msg.slot_rate <= MAX_SLOT_RATE):
+            return self._refuse("clock", f"slot rate {msg.slot_rate:g} Hz")
+        self.slot_rate = msg.slot_rate
+        return []
 
     def _on_state(self, msg: MAVLinkMessage, now: float) -> Reply:
         source = vehicle_id(msg.network, msg.get_srcSystem())
@@ -295,7 +312,7 @@ class Vehicle(CommonVehicle):
             elif not move.any():
                 flags |= StateFlag.WAITING
         before, self.position = self.position, self.position + move
-        self.velocity = move * self.config.slot_rate
+        self.velocity = move * self.slot_rate
         state = self._state(before, self.position, flags)
         self.slot += 1
         self._round += 1
@@ -325,7 +342,7 @@ class Vehicle(CommonVehicle):
         one); real time, whole slot periods since."""
         if self.config.lockstep:
             return self._round - seen.round
-        return max(0, math.floor((now - seen.time_s) * self.config.slot_rate))
+        return max(0, math.floor((now - seen.time_s) * self.slot_rate))
 
     def _neighbours(self, now: float) -> Neighbours:
         """The vehicles whose states reached it, with their ages, as the rule takes them (m = 1).

@@ -58,6 +58,8 @@ class ProgressLines(NullObserver):
             ]
             how = "flying on with empty slots" if data["hole"] else "planning again"
             return f"{', '.join(changes)}: {how} for {data['vehicles']} vehicles"
+        if kind == EventKind.SLOT_RATE:
+            return data["text"]
         if kind == EventKind.PHASE_STARTED:
             return f"phase {data['phase']} ({data['name']}) started"
         if kind == EventKind.PHASE_FINISHED:

@@ -97,10 +97,8 @@ def station_config(
     swarm: SwarmOptions, args: argparse.Namespace, wait_s: float | None
 ) -> StationConfig:
     """The station flying `swarm` as the station options describe (InputError on nonsense)."""
-    for name in ("lost_after", "slot_rate"):
-        value = getattr(args, name)
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(f"--{name.replace('_', '-')} must be > 0, got {value}")
+    if not (math.isfinite(args.lost_after) and args.lost_after > 0):
+        raise InputError(f"--lost-after must be > 0, got {args.lost_after}")
     if not (math.isfinite(args.admit_after) and args.admit_after >= 0):
         raise InputError(f"--admit-after must be >= 0, got {args.admit_after}")
     if args.min_vehicles is not None and not 2 <= args.min_vehicles <= swarm.size:
@@ -164,6 +162,12 @@ def print_results(results, as_json: bool, recorder: Recorder | None) -> None:
         print(f"formation: recording {log}", file=sys.stderr)
 
 
+def pace(swarm: SwarmOptions) -> str:
+    """The swarm's clock for the first progress line: e.g. "1000 vehicles: 1.5 slots/s"."""
+    clock = "lockstep" if swarm.lockstep else f"{swarm.slot_rate:g} slots/s"
+    return f"{swarm.size} vehicles: {clock}"
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("gcs", help="run the ground station (MAVLink over UDP)")
     parser.add_argument(
@@ -218,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except LinkError as exc:
         raise InputError(str(exc)) from None
+    print(f"formation gcs: {pace(swarm)}", file=sys.stderr)
     addresses = []
     for link in networks.links:
         host, port = link.local_address[:2]

@@ -12,6 +12,7 @@ from gcs.commands.gcs import (
     named_scenario,
     observers,
     open_recorder,
+    pace,
     print_results,
     station_config,
 )
@@ -77,6 +78,11 @@ def run(args: argparse.Namespace) -> int:
     live = live_observer(args)
     recorder = open_recorder(args, swarm, "udpin:127.0.0.1 (launcher)")
     observer = observers(recorder, live, ProgressLines(sys.stderr, "formation launch"))
+    print(
+        f"formation launch: {pace(swarm)}, telemetry {config.telemetry_rate:g} Hz",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         results = launch(scenario, config, observer)
     except LinkError as exc:

@@ -15,6 +15,21 @@ from gcs.planning.formations import Formation
 from gcs.planning.modes import Mode
 from protocol.errors import InputError
 
+MAX_VEHICLES = 10_000
+"""The largest swarm planned: the assignment's cost matrix is n x n, and 10,000 vehicles take
+about a minute and 2.5 GB on two cores (a circle, `formation plan`); twice as many would take
+four times the memory."""
+
+
+def check_plannable(n: int) -> int:
+    """n, or an InputError for a swarm too large to plan (before anything is built for it)."""
+    if n > MAX_VEHICLES:
+        raise InputError(
+            f"--vehicles {n}: the largest swarm planned is {MAX_VEHICLES} vehicles (the "
+            "assignment weighs every vehicle against every slot)"
+        )
+    return n
+
 
 @dataclass(frozen=True)
 class Arrangement:

@@ -3,15 +3,20 @@
 Lockstep: the station ticks slot k (FORMATION_TICK) once every vehicle has reported its decision
 for slot k - 1 and those states are relayed, so the processes follow the batch simulator's
 arithmetic exactly. Real time: vehicles decide on their own clocks, the station relays each state
-as it arrives and samples the swarm at the slot rate.
+as it arrives and samples the swarm at the slot rate, which it lowers when it falls behind real
+time and raises again when it has room (`gcs.station.pace`); the vehicles take its rate from
+FORMATION_CLOCK.
 """
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
+from gcs.station.events import SlotRateChanged
 from gcs.station.flight import Flight
+from gcs.station.pace import Pace
 from gcs.station.swarm import Tracked, is_pending
 from protocol.mavlink import MAVLinkMessage, dialect
 
@@ -27,6 +32,15 @@ class Clock(ABC):
 
     def __init__(self, station: Station) -> None:
         self.station = station
+
+    @property
+    def period(self) -> float:
+        """The slot period in seconds."""
+        return 1.0 / self.station.config.slot_rate
+
+    def beat_messages(self) -> list[MAVLinkMessage]:
+        """What goes to every vehicle with the station's heartbeat."""
+        return []
 
     @abstractmethod
     def first_slot(self, states: list[MAVLinkMessage]) -> int:
@@ -92,7 +106,18 @@ class Lockstep(Clock):
 
 
 class RealTime(Clock):
-    """The vehicles keep their own clocks; the station samples the swarm at the slot rate."""
+    """The vehicles keep their own clocks; the station samples the swarm at its pace's rate."""
+
+    def __init__(self, station: Station) -> None:
+        super().__init__(station)
+        self.pace = Pace(station.config.slot_rate)
+
+    @property
+    def period(self) -> float:
+        return self.pace.period
+
+    def beat_messages(self) -> list[MAVLinkMessage]:
+        return [dialect.MAVLink_formation_clock_message(self.pace.rate)]
 
     def first_slot(self, states: list[MAVLinkMessage]) -> int:
         return self.station.slot
@@ -104,16 +129,26 @@ class RealTime(Clock):
     def slot(self, flight: Flight, until_s: float) -> bool:
         """Let the vehicles run until the slot's end, then sample the swarm."""
         station, roster = self.station, self.station.roster
+        station.service(max(0.0, min(until_s - station.now(), POLL_S)))  # late, one turn still
         while station.now() < until_s and not roster.interrupting():
             station.service(min(until_s - station.now(), POLL_S))
         if roster.interrupting():
             return False
         station.observe_slot(flight)
+        self._keep_pace()
         station.slot += 1
         station.inbox.take(station.pilots.slot(roster.flying(), None, station.now()))
         vehicles = station.swarm.vehicles
         settled = all(vehicles[s].settled() for s, _ in flight.flying(roster.lost))
         return flight.acknowledged(station.pilots, roster.lost) and settled
+
+    def _keep_pace(self) -> None:
+        """A new rate goes to every vehicle at once, and is told."""
+        change = self.pace.slot_ended(self.station.now(), time.process_time())
+        if change is not None:
+            self.station.networks.broadcast(*self.beat_messages())
+            self.station.pilots.paced(change.rate)
+            self.station.tell(SlotRateChanged(change.rate, change.behind, change.text))
 
     def state(self, sender: Tracked, state: MAVLinkMessage) -> None:
         """Relayed at once."""

@@ -139,6 +139,17 @@ class RefusedInput(Event):
 
 
 @dataclass(frozen=True)
+class SlotRateChanged(Event):
+    """The station changed its real-time slot rate (`gcs.station.pace`): behind, the share of
+    real time it had lost (0: it had room to go faster); text, the progress line."""
+
+    event_kind = EventKind.SLOT_RATE
+    rate: float
+    behind: float
+    text: str
+
+
+@dataclass(frozen=True)
 class LinkSummary(Event):
     """Its data: the counters themselves (`Station.summary`)."""
 

@@ -16,6 +16,7 @@ time), the flight (the phase being flown) and the phase-end judge the batch simu
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 from collections.abc import Callable, Iterator
 
@@ -26,6 +27,7 @@ from gcs.evaluation.phase_end import PhaseEnd
 from gcs.planning import formations
 from gcs.planning.orders import goals, orders_for
 from gcs.planning.scenario import Scenario, Step, phases_of
+from gcs.station.beacon import Beacon
 from gcs.station.clocks import POLL_S, Lockstep, RealTime
 from gcs.station.config import StationConfig
 from gcs.station.events import Event, LinkSummary, PhaseFinished, PhaseStarted, VehicleKindFound
@@ -39,7 +41,7 @@ from gcs.station.relay import Relay
 from gcs.station.roster import Planned, Roster, StationError
 from gcs.station.swarm import Swarm
 from protocol.link import Link
-from protocol.mavlink import HEARTBEAT_PERIOD_S, VehicleId, dialect
+from protocol.mavlink import VehicleId, dialect
 from protocol.messages import heartbeat
 from protocol.networks import Networks
 from protocol.timers import Timer
@@ -49,6 +51,9 @@ __all__ = ["PhaseResult", "Station", "StationConfig", "StationError"]
 ORDER_PERIOD_S = 0.4
 """Orders are re-sent this often: setpoints streamed above 2 Hz, FORMATION_FOLLOW until
 acknowledged."""
+DEAF_GRACE_S = 0.5
+"""A turn may keep the station from its sockets this long and count as listening; longer, the
+time is not counted as the vehicles' silence (docs/faults.md)."""
 ROUNDS_S = 0.05
 """The rounds over every vehicle (orders to re-send, requests to repeat) are made at most this
 often: at 1000 vehicles, on every turn of a busy loop they took a tenth of its time."""
@@ -57,7 +62,8 @@ often: at 1000 vehicles, on every turn of a busy loop they took a tenth of its t
 class Station:
     """The GCS on an open Link, or on the Links of several networks (vehicles known by
     swarm-wide id, `protocol.mavlink.vehicle_id`). `check` is called on every turn of the loop
-    (the launcher raises there when a child died); `observer` sees frames, events and scenes."""
+    (the launcher raises there when a child died); `observer` sees frames, events and scenes;
+    `clock` gives monotonic seconds."""
 
     def __init__(
         self,
@@ -65,6 +71,7 @@ class Station:
         config: StationConfig,
         observer: Observer | None = None,
         check: Callable[[], None] = lambda: None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.networks = link if isinstance(link, Networks) else Networks([link])
         self.config = config
@@ -72,11 +79,15 @@ class Station:
         self.networks.set_frame_hook(self.observer.frame)
         self.swarm = Swarm(config.origin)
         self.slot = 0
-        self.now = time.monotonic
+        self.now = clock
         self._check = check
-        self._heartbeat = Timer(self.now())
         self._rounds = Timer(self.now())
+        self._listened_s = self.now()
+        """Until when the station's silence was accounted for (`_not_listened`)."""
         self._flight: Flight | None = None
+        self._flying = threading.Lock()
+        """Held while the phase flown changes, and while the beacon streams its setpoints: a
+        setpoint of the phase just ended must not follow the new phase's."""
         self._phase_number = 0
         self._scenario: Scenario | None = None
         briefing = Briefing(
@@ -84,15 +95,22 @@ class Station:
         )
         self.pilots = Pilots(briefing, self.swarm)
         self.relay = Relay(sensing_radius(config.sim.rule), self.pilots, self.now)
-        self.roster = Roster(config, self.swarm, self.pilots, self._event, self.now)
         self.clock = Lockstep(self) if config.lockstep else RealTime(self)
+        self.roster = Roster(
+            config, self.swarm, self.pilots, self.tell, self.now, lambda: self.clock.period
+        )
+        self.beacon = Beacon(
+            self.networks,
+            lambda: [heartbeat(dialect.MAV_TYPE_GCS), *self.clock.beat_messages()],
+            keep=self._keep_setpoints,
+        )
         self.inbox = Inbox(
             self.swarm,
             self.pilots,
             self.roster,
             self.clock,
             lambda: self._flight,
-            self._event,
+            self.tell,
             self.now,
         )
 
@@ -113,14 +131,16 @@ class Station:
         link's counters are the last event."""
         self._scenario = scenario
         self.roster.minimum = self.config.min_vehicles or minimum_vehicles(scenario)
+        self.beacon.start()
         try:
             self._gather()
             results = []
             for step in scenario.steps:
                 results += self._fly_step(step)
         finally:
+            self.beacon.stop()
             self._flight = None
-            self._event(LinkSummary(self.summary()))
+            self.tell(LinkSummary(self.summary()))
         return results
 
     def _gather(self) -> None:
@@ -187,15 +207,17 @@ class Station:
         self._phase_number += 1
         states = [self.swarm.vehicles[s].state for s in self.members]
         flight = Flight.start(self._phase_number, phase, orders, self.members, states)
-        self._flight = flight
-        self._event(flight.plan())
-        self._stream_orders()
-        self._event(PhaseStarted(flight.number, phase.name, self.slot, len(self.members)))
+        with self._flying:
+            self._flight = flight
+            self.tell(flight.plan())
+            self._stream_orders()
+        self.tell(PhaseStarted(flight.number, phase.name, self.slot, len(self.members)))
         self.clock.begin(flight)
         end = PhaseEnd(phase, self.config.sim)
         next_slot_s = self.now()
         while not end.ended and not self.roster.interrupting():
-            next_slot_s += 1.0 / self.config.slot_rate
+            # Late, the slot ends a period from now: a station behind real time must not burst.
+            next_slot_s = max(next_slot_s + self.clock.period, self.now())
             end = end.after(self.clock.slot(flight, next_slot_s), self.reported())
         interrupted = self.roster.interrupting()
         final = self.reported()
@@ -204,7 +226,7 @@ class Station:
             phase.name, phase.estimated_cost, final, goals(orders, final), end.slots, reached
         )
         result = PhaseResult(report, self.now() - began, len(self.members), interrupted)
-        self._event(PhaseFinished(flight.number, result))
+        self.tell(PhaseFinished(flight.number, result))
         return result
 
     def observe_slot(self, flight: Flight) -> None:
@@ -223,14 +245,19 @@ class Station:
     def service(self, timeout: float) -> None:
         """One turn: receive what is there (waiting up to timeout), then the periodic work.
         Relays are held back while a batch of frames is handled and leave together (one
-        datagram per receiver, `Link.flush`), before and after the turn."""
+        datagram per receiver, `Link.flush`), before and after the turn. A vehicle's silence is
+        judged on the time the station listened (`_not_listened`)."""
         self.networks.flush()
-        for received in self.networks.poll(max(timeout, 0.0)):
-            self.inbox.frame(received)
+        wait, began = max(timeout, 0.0), self.now()
+        self._not_listened(began - self._listened_s)
+        received = self.networks.poll(wait)
+        polled = self.now()
+        self._not_listened(polled - began - wait)  # a poll that overran: the process stalled
+        for frame in received:
+            self.inbox.frame(frame)
         self.networks.flush()
-        now = self.now()
-        if self._heartbeat.due(now, HEARTBEAT_PERIOD_S):
-            self.networks.broadcast(heartbeat(dialect.MAV_TYPE_GCS))
+        now = self._listened_s = self.now()
+        self._not_listened(now - polled)
         self.roster.find_lost(now)
         self._recognise(now)
         self.inbox.take(self.pilots.service(now))
@@ -242,10 +269,17 @@ class Station:
         self.clock.turn(now)
         self._check()
 
+    def _not_listened(self, seconds: float) -> None:
+        """The station did not read its sockets for this long (frames to handle, a long plan, a
+        stall, a pause): beyond DEAF_GRACE_S, it is no vehicle's silence. The frames that queued
+        meanwhile are read before the vehicles' silence reaches a loss again."""
+        if seconds > DEAF_GRACE_S:
+            self.swarm.not_listened(seconds - DEAF_GRACE_S)
+
     def _recognise(self, now: float) -> None:
         """Every vehicle found to be of a kind goes to its pilot."""
         for vehicle in recognise(self.swarm, now):
-            self._event(VehicleKindFound(vehicle.id, vehicle.kind, vehicle.reported))
+            self.tell(VehicleKindFound(vehicle.id, vehicle.kind, vehicle.reported))
             self.inbox.take(self.pilots.adopt(vehicle, now))
 
     def _ask_vehicles(self, now: float) -> None:
@@ -268,9 +302,25 @@ class Station:
             self.inbox.take(pilot.order(vehicle, order, now))
             flight.sent_s[i] = now
 
+    def _keep_setpoints(self) -> None:
+        """On the beacon's thread: each setpoint streamed to a vehicle of ours again once it is
+        ORDER_PERIOD_S old, however long the loop's turn (stock autopilots' streams are their
+        pilots')."""
+        with self._flying:
+            flight, now, own_rule = self._flight, self.now(), self.pilots.own_rule
+            if flight is None:
+                return
+            for i, (key, order) in enumerate(zip(flight.members, flight.messages, strict=True)):
+                if is_follow(order) or now - flight.sent_s[i] < ORDER_PERIOD_S:
+                    continue
+                if key not in self.roster.lost and self.pilots.of(key) is own_rule:
+                    own_rule.order(self.swarm.vehicles[key], order, now)
+                    flight.sent_s[i] = now
+
     # -- observer -----------------------------------------------------------------------------
 
-    def _event(self, event: Event) -> None:
+    def tell(self, event: Event) -> None:
+        """An event to the observer."""
         event.tell(self.observer, time.time())
 
     def summary(self) -> dict:

@@ -32,6 +32,8 @@ class EventKind(StrEnum):
     PLAN_COMPUTED = "plan_computed"
     PHASE_STARTED = "phase_started"
     PHASE_FINISHED = "phase_finished"
+    SLOT_RATE = "slot_rate"
+    """The station lowered its real-time slot rate, behind real time, or raised it again."""
     REFUSED_INPUT = "refused_input"
     LINK_SUMMARY = "link_summary"
     """The link's counters (frames, refusals, impairment) when the run ends."""

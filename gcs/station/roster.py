@@ -36,7 +36,7 @@ class StationError(Exception):
 
 class Roster:
     """The station's members and the vehicles that join or leave them. `event(kind, data)`
-    tells the station's observer; `clock` is the station's."""
+    tells the station's observer; `clock` is the station's, `slot_period` its clock's now."""
 
     def __init__(
         self,
@@ -45,9 +45,10 @@ class Roster:
         pilots: Pilots,
         event: Callable[[Event], None],
         clock: Callable[[], float],
+        slot_period: Callable[[], float],
     ) -> None:
         self.config, self.swarm, self.pilots = config, swarm, pilots
-        self._event, self._clock = event, clock
+        self._event, self._clock, self._slot_period = event, clock, slot_period
         self.members = []
         self.minimum = 2
         """Fewer members ends the run."""
@@ -87,7 +88,7 @@ class Roster:
         admitted (`replan`). The slot's wait takes out together the vehicles that fell silent
         together (a fleet process that died): each sends a state every slot, so their last
         frames, and the moments they are declared lost, lie within a slot of one another."""
-        if self.lost and self._clock() - min(self.lost.values()) >= 1.0 / self.config.slot_rate:
+        if self.lost and self._clock() - min(self.lost.values()) >= self._slot_period():
             return True
         return self.config.on_loss == LossPolicy.REPLAN and bool(self.admitted)
 

@@ -212,6 +212,11 @@ class Swarm:
             vehicle.losses += 1
         return lost
 
+    def not_listened(self, seconds: float) -> None:
+        """The station did not listen for this long: no vehicle was silent meanwhile."""
+        for vehicle in self.vehicles.values():
+            vehicle.heard_s += seconds
+
     def present(self) -> list[VehicleId]:
         """Ids of the vehicles not lost, ascending."""
         return sorted(s for s, v in self.vehicles.items() if not v.lost)

@@ -6337,6 +6337,7 @@ MAVLINK_MSG_ID_UNKNOWN = -2
 MAVLINK_MSG_ID_FORMATION_FOLLOW = 54000
 MAVLINK_MSG_ID_FORMATION_TICK = 54001
 MAVLINK_MSG_ID_FORMATION_STATE = 54002
+MAVLINK_MSG_ID_FORMATION_CLOCK = 54003
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6693,6 +6694,50 @@ class MAVLink_formation_state_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_formation_state_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_formation_clock_message(MAVLink_message):
+    """
+    The pace of the real-time slot clock (GCS to all vehicles, with
+    every GCS HEARTBEAT and at once when it changes): each vehicle
+    decides its move every 1 / slot_rate seconds. A ground station
+    that falls behind real time lowers the rate, and raises it again
+    when it has room; the rule per slot is unchanged, so the swarm
+    moves slower, never differently. Not sent in lockstep, where
+    FORMATION_TICK paces the slots.
+    """
+
+    id = MAVLINK_MSG_ID_FORMATION_CLOCK
+    msgname = "FORMATION_CLOCK"
+    fieldnames = ["slot_rate"]
+    ordered_fieldnames = ["slot_rate"]
+    fieldtypes = ["float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"slot_rate": "Hz"}
+    native_format = bytearray(b"<f")
+    orders = [0]
+    lengths = [1]
+    array_lengths = [0]
+    crc_extra = 106
+    unpacker = struct.Struct("<f")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, slot_rate: float):
+        MAVLink_message.__init__(self, MAVLink_formation_clock_message.id, MAVLink_formation_clock_message.msgname)
+        self._fieldnames = MAVLink_formation_clock_message.fieldnames
+        self._instance_field = MAVLink_formation_clock_message.instance_field
+        self._instance_offset = MAVLink_formation_clock_message.instance_offset
+        self.slot_rate = slot_rate
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.slot_rate), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_formation_clock_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16771,6 +16816,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_FORMATION_FOLLOW: MAVLink_formation_follow_message,
     MAVLINK_MSG_ID_FORMATION_TICK: MAVLink_formation_tick_message,
     MAVLINK_MSG_ID_FORMATION_STATE: MAVLink_formation_state_message,
+    MAVLINK_MSG_ID_FORMATION_CLOCK: MAVLink_formation_clock_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17496,6 +17542,36 @@ class MAVLink(object):
 
         """
         self.send(self.formation_state_encode(slot, phase, x, y, next_x, next_y, flags, network), force_mavlink1=force_mavlink1)
+
+    def formation_clock_encode(self, slot_rate: float) -> MAVLink_formation_clock_message:
+        """
+        The pace of the real-time slot clock (GCS to all vehicles, with every
+        GCS HEARTBEAT and at once when it changes): each vehicle
+        decides its move every 1 / slot_rate seconds. A ground station
+        that falls behind real time lowers the rate, and raises it
+        again when it has room; the rule per slot is unchanged, so the
+        swarm moves slower, never differently. Not sent in lockstep,
+        where FORMATION_TICK paces the slots.
+
+        slot_rate                 : Real-time slots per second the swarm decides at. [Hz] (type:float)
+
+        """
+        return MAVLink_formation_clock_message(slot_rate)
+
+    def formation_clock_send(self, slot_rate: float, force_mavlink1: bool = False) -> None:
+        """
+        The pace of the real-time slot clock (GCS to all vehicles, with every
+        GCS HEARTBEAT and at once when it changes): each vehicle
+        decides its move every 1 / slot_rate seconds. A ground station
+        that falls behind real time lowers the rate, and raises it
+        again when it has room; the rule per slot is unchanged, so the
+        swarm moves slower, never differently. Not sent in lockstep,
+        where FORMATION_TICK paces the slots.
+
+        slot_rate                 : Real-time slots per second the swarm decides at. [Hz] (type:float)
+
+        """
+        self.send(self.formation_clock_encode(slot_rate), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

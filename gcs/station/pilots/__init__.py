@@ -93,6 +93,10 @@ class Pilots:
     def service(self, now: float) -> list[Taken]:
         return [taken for pilot in self._each() for taken in pilot.service(now)]
 
+    def paced(self, slot_rate: float) -> None:
+        for pilot in self._each():
+            pilot.paced(slot_rate)
+
     def slot(
         self, keys: Iterable[VehicleId], tick: MAVLinkMessage | None, now: float
     ) -> list[Taken]:

@@ -91,6 +91,7 @@ class Hosted(Pilot):
         super().__init__(briefing)
         self.vehicles: dict[VehicleId, Model] = {}
         self._signing_key = briefing.networks.links[0].signing_key
+        self._slot_rate = briefing.slot_rate
 
     @classmethod
     def recognises(cls, vehicle: Tracked, now: float) -> bool:
@@ -108,7 +109,7 @@ class Hosted(Pilot):
             seed=briefing.seed,
             rule=briefing.sim.rule,
             lockstep=briefing.lockstep,
-            slot_rate=briefing.slot_rate,
+            slot_rate=self._slot_rate,
         )
         model = Vehicle(config, now)
         encoder = dialect.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=VEHICLE_COMPID)
@@ -120,6 +121,12 @@ class Hosted(Pilot):
 
     def drop(self, key: VehicleId) -> None:
         self.vehicles.pop(key, None)
+
+    def paced(self, slot_rate: float) -> None:
+        """The models decide at the station's pace, as its own vehicles do."""
+        self._slot_rate = slot_rate
+        for hosted in self.vehicles.values():
+            hosted.model.slot_rate = slot_rate
 
     def failures(self) -> dict[VehicleId, str]:
         return {s: h.handshake.failure for s, h in self.vehicles.items() if h.handshake.failure}

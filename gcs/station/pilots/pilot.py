@@ -67,6 +67,10 @@ class Pilot(ABC):
         """Every turn of the station's loop: the work due for its vehicles."""
         return []
 
+    def paced(self, slot_rate: float) -> None:  # noqa: B027 (most kinds keep no clock)
+        """The station's real-time slot rate changed (its vehicles were told by FORMATION_CLOCK);
+        the briefing's was the first."""
+
     @abstractmethod
     def ask(self, vehicle: Tracked, now: float) -> None:
         """Bring a vehicle that is not ready yet to flight (asked every round until it is)."""

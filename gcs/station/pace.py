@@ -1,0 +1,131 @@
+"""The real-time slot rate a station keeps, as a pure state machine over the times its slots
+ended and the share of the CPU it used: the rate it was given at most, lowered when it falls
+behind real time, raised again when it has room (docs/processes.md#overload).
+
+A station falls behind when a slot takes longer than its period: the frames of a thousand
+vehicles take longer to read, relay and sample than the slot lasts, or another process takes
+the CPU. The vehicles decide at the station's rate (FORMATION_CLOCK), so a slower clock means
+fewer frames a second for everyone, and the same rule per slot.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+from dataclasses import dataclass
+from itertools import pairwise
+
+from vehicle_sim.options import SLOT_RATES
+
+WINDOW_S = 3.0
+"""The station judges whether it keeps up on its last slots of this many seconds..."""
+WINDOW_SLOTS = 3
+"""...and at least this many slots: a slow clock is judged on whole slots."""
+BEHIND = 0.2
+"""The window's median slot this much longer than its period (a fifth of real time lost): lower
+the rate to what the station managed."""
+ON_TIME = 0.05
+"""The window's median slot at most this much longer than its period: the station keeps up."""
+ROOM = 0.6
+"""Raise the rate only if the station's share of the CPU, scaled to the faster rate, stays
+under this: its load grows with the rate."""
+RAISE_AFTER_S = 5.0
+"""Seconds at a rate, the station keeping up with room to spare, before it goes one step up;
+doubled each time a raise had to be taken back, so that a station starved by another process
+does not see-saw."""
+MAX_RAISE_AFTER_S = 160.0
+
+
+@dataclass(frozen=True)
+class PaceChange:
+    """The slot rate changed: the new rate, and how far behind real time the station was
+    (0 when it had room to go faster)."""
+
+    rate: float
+    behind: float
+
+    @property
+    def text(self) -> str:
+        """e.g. "station 40% behind real time: 3 slots/s"."""
+        if self.behind > 0:
+            return f"station {self.behind:.0%} behind real time: {self.rate:g} slots/s"
+        return f"station has room: {self.rate:g} slots/s"
+
+
+class Pace:
+    """The slot rate, at most `chosen`. `slot_ended` is told when each slot ended (monotonic
+    seconds) and the station's CPU time by then, and answers a PaceChange when the rate
+    changes. A rate is judged on a full window of its own slots."""
+
+    def __init__(self, chosen: float) -> None:
+        self.chosen = self.rate = chosen
+        self._ends: deque[float] = deque()
+        self._mark: tuple[float, float] | None = None
+        """(wall, CPU) seconds when the rate last changed or a raise was last weighed."""
+        self._raise_after_s = RAISE_AFTER_S
+        self._raised = False
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate
+
+    @property
+    def window_slots(self) -> int:
+        """How many slots the window holds at the current rate."""
+        return max(WINDOW_SLOTS, round(WINDOW_S * self.rate))
+
+    def slot_ended(self, now: float, cpu_s: float) -> PaceChange | None:
+        self._ends.append(now)
+        if self._mark is None:
+            self._mark = (now, cpu_s)
+        while len(self._ends) > self.window_slots + 1:
+            self._ends.popleft()
+        if len(self._ends) <= self.window_slots:
+            return None
+        behind = self._behind()
+        if behind >= BEHIND:
+            return self._lower(behind, now, cpu_s)
+        due = now - self._mark[0] >= self._raise_after_s
+        last = self._ends[-1] - self._ends[-2]
+        kept = behind <= ON_TIME and last <= 1.5 * self.period  # not a slot just ended late
+        if kept and due and self.rate < self.chosen:
+            return self._raise(now, cpu_s)
+        return None
+
+    def _behind(self) -> float:
+        """The share of real time lost by the window's median slot: one stall (a long plan, a
+        paused process) is not a load to slow down for."""
+        taken = statistics.median(b - a for a, b in pairwise(self._ends))
+        return max(0.0, 1.0 - self.period / taken) if taken > 0 else 0.0
+
+    def _lower(self, behind: float, now: float, cpu_s: float) -> PaceChange | None:
+        """The fastest rate the station managed, at least one step down."""
+        managed = self.rate * (1.0 - behind) * (1 + 1e-9)  # a rate just kept is kept
+        slower = [r for r in SLOT_RATES if r < self.rate]
+        if not slower:
+            return None
+        self.rate = next((r for r in slower if r <= managed), slower[-1])
+        if self._raised:
+            self._raise_after_s = min(2 * self._raise_after_s, MAX_RAISE_AFTER_S)
+        self._raised = False
+        self._restart(now, cpu_s)
+        return PaceChange(self.rate, behind)
+
+    def _raise(self, now: float, cpu_s: float) -> PaceChange | None:
+        """One step up, if the station's share of the CPU since the last change leaves room
+        for it (else it is weighed again as long after)."""
+        faster = min([r for r in SLOT_RATES if r > self.rate] + [self.chosen])
+        wall, cpu = now - self._mark[0], cpu_s - self._mark[1]
+        roomy = wall > 0 and cpu / wall * faster / self.rate < ROOM
+        self._mark = (now, cpu_s)
+        if not roomy:
+            return None
+        self.rate, self._raised = faster, True
+        self._restart(now, cpu_s)
+        return PaceChange(self.rate, 0.0)
+
+    def _restart(self, now: float, cpu_s: float) -> None:
+        """A new rate: judged on its own slots from now."""
+        self._ends.clear()
+        self._ends.append(now)
+        self._mark = (now, cpu_s)
