@@ -1,37 +1,47 @@
-"""Scale: the paper scenario flown in real time by the GCS and N vehicles.
+"""Scale: the paper scenario flown in real time by the GCS and N vehicles, on the defaults.
 
-For each N the launcher (`gcs.launcher.launch`, as `formation launch --vehicles N`) starts the GCS
-in this process and N vehicles spread over a few fleet processes, at the paper's density (area,
-start square, far center and arena scaled to N), with the default telemetry for N
-(`vehicle_sim.options.telemetry_rate_for`) and the station's receive buffer sized for the swarm
-(`protocol.link.receive_buffer_for`). From the first phase's start to the last phase's end the
-station's observer (benchmarks/link.py's Meter) counts the frames in and out of the GCS, the
-frames missing from each vehicle's MAVLink sequence numbers (frames lost), the GCS's CPU time
-and the vehicle processes', and the longest time between two frames the GCS read (it was busy:
-planning, relaying, sampling) with the frames that arrive in such a time at the measured rate,
-against what the receive buffer holds; the kernel's UDP receive-buffer drops (all UDP on the
-machine) come from /proc/net/snmp. Memory is read at every phase's end: the peak (VmHWM) of the
-GCS and of each vehicle process, added up (every process's peak, an upper bound of the peak
-total). Nothing is recorded (no MCAP writer process).
+For each N the launcher (`gcs.launcher.launch`, as `formation launch --vehicles N` with no other
+option) starts the GCS in this process and N vehicles spread over a few fleet processes, at the
+paper's density (area, start square, far center and arena scaled to N), with the slot rate and
+the telemetry the defaults choose for N (`vehicle_sim.options.slot_rate_for`,
+`telemetry_rate_for`) and the station's receive buffer sized for the swarm
+(`protocol.link.receive_buffer_for`). "N+hog" flies N with a CPU hog beside it (a busy process
+for the whole run). The station lowers its slot rate when it falls behind real time and raises
+it again when it has room (`gcs.station.pace`): the table says the rate chosen, how often it
+changed and the slowest it went to, with the failsafe holds of the vehicles and the vehicles
+lost (goals: 0 and 0) and the phases reached (goal: all).
+
+From the first phase's start to the last phase's end the station's observer (benchmarks/link.py's
+Meter) counts the frames in and out of the GCS, the frames missing from each vehicle's MAVLink
+sequence numbers (frames lost), the GCS's CPU time and the vehicle processes', and the longest
+time between two frames the GCS read (it was busy: planning, relaying, sampling) with the frames
+that arrive in such a time at the measured rate, against what the receive buffer holds; the
+kernel's UDP receive-buffer drops (all UDP on the machine) come from /proc/net/snmp. Memory is
+read at every phase's end: the peak (VmHWM) of the GCS and of each vehicle process, added up
+(every process's peak, an upper bound of the peak total). Nothing is recorded (no MCAP writer
+process).
 
 One network holds at most 250 vehicles (MAVLink system ids): beyond, the launcher shares them
 evenly over as many networks as they need (1000: four of 250), a UDP port of the station each.
-Two cores cannot run 1000 vehicles at the default 6 slots a second (the vehicle processes alone
-would need about 2.5 cores, measured at 250), so a size may take its own slot rate:
-`--vehicles 250 1000:2` flies 1000 at 2 slots a second.
+A size may take its own slot rate: `--vehicles 250 1000:2` flies 1000 at 2 slots a second.
 
 Goals (issue 11): 250 vehicles with 0 frames lost and under 2 GB in total; 1000 vehicles with
-every phase reached, under 1% of frames lost and under 6 GB.
-Run: python benchmarks/scale.py [--vehicles 15 100 250 1000:2] [--plot PNG] [--quick]
+every phase reached, under 1% of frames lost and under 6 GB. Goals (issue 20): on the defaults,
+at every size and beside a hog, no failsafe hold, no vehicle lost, every phase reached.
+Run: python benchmarks/scale.py [--vehicles 15 250 1000 1000+hog] [--plot PNG] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import shlex
+import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,8 +54,8 @@ from gcs.output.tables import format_table
 from gcs.station import StationConfig
 from gcs.station.observer import EventKind
 from protocol.link import DATAGRAM_COST_BYTES, Link, receive_buffer_for
-from protocol.mavlink import DEFAULT_SLOT_RATE, GCS_COMPID, GCS_SYSID
-from vehicle_sim.options import swarm_frame_rate, telemetry_rate_for
+from protocol.mavlink import GCS_COMPID, GCS_SYSID
+from vehicle_sim.options import slot_rate_for, swarm_frame_rate, telemetry_rate_for
 
 GOAL_VEHICLES = 250
 GOAL_TOTAL_MB = 2048.0
@@ -54,7 +64,12 @@ LARGE_TOTAL_MB = 6144.0
 LARGE_LOST = 0.01
 HEADERS = [
     "vehicles",
+    "hog",
     "slots/s",
+    "rate changes",
+    "slowest slots/s",
+    "failsafe holds",
+    "vehicles lost",
     "networks",
     "processes",
     "telemetry Hz",
@@ -77,12 +92,9 @@ HEADERS = [
     "peak total MB",
     "MB per vehicle",
 ]
-FULL = {
-    "vehicles": ["15", "100", "250", "1000:2"],
-    "slot_rate": DEFAULT_SLOT_RATE,
-    "plot": "out/benchmarks/scale.png",
-}
-QUICK = {"vehicles": ["4:20"], "slot_rate": 6.0, "plot": None}
+FULL = {"vehicles": ["15", "250", "1000", "1000+hog"], "plot": "out/benchmarks/scale.png"}
+QUICK = {"vehicles": ["4:20"], "plot": None}
+HOG = [sys.executable, "-c", "while True: pass"]
 
 
 class ScaleMeter(Meter):
@@ -96,6 +108,8 @@ class ScaleMeter(Meter):
         self.peaks: dict[int, float] = {}
         self.longest_gap = 0.0
         self._last_rx: float | None = None
+        self.rates: list[float] = []
+        self.holds = self.lost = 0
 
     def frame(self, direction, time_s, peer, raw, msg, network=0) -> None:
         super().frame(direction, time_s, peer, raw, msg, network)
@@ -106,6 +120,11 @@ class ScaleMeter(Meter):
 
     def event(self, time_s: float, kind: str, data: dict) -> None:
         super().event(time_s, kind, data)
+        if kind == EventKind.SLOT_RATE:
+            self.rates.append(data["rate"])
+            print(f"  {self.n} vehicles: {data['text']}", flush=True)
+        self.holds += kind == EventKind.VEHICLE_STATUS and "holding" in data["text"]
+        self.lost += kind == EventKind.VEHICLE_LOST
         if kind == EventKind.PHASE_FINISHED:
             for pid in [os.getpid(), *child_pids()]:
                 self.peaks[pid] = max(self.peaks.get(pid, 0.0), resident_mb(pid)[1])
@@ -121,6 +140,7 @@ class ScaleMeter(Meter):
 @dataclass(frozen=True)
 class Measured:
     n: int
+    hog: bool
     row: list
     lost: int
     lost_share: float
@@ -129,10 +149,27 @@ class Measured:
     rx_rate: float
     tx_rate: float
     cpu_share: tuple[float, float]
+    holds: int
+    vehicles_lost: int
 
 
-def measure(n: int, slot_rate: float) -> Measured:
-    """The paper scenario for n vehicles, flown once in real time."""
+@contextlib.contextmanager
+def cpu_hog(on: bool) -> Iterator[None]:
+    """A busy process beside the block (if on), started through a shell that leaves it: not a
+    child of this process, so not counted among the vehicles."""
+    if not on:
+        yield
+        return
+    command = f"{shlex.join(HOG)} >/dev/null 2>&1 & echo $!"
+    pid = int(subprocess.run(["sh", "-c", command], capture_output=True, check=True).stdout)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGKILL)
+
+
+def measure(n: int, slot_rate: float, hog: bool = False) -> Measured:
+    """The paper scenario for n vehicles, flown once in real time (beside a CPU hog)."""
     scenario = named_scenario("paper", n)
     station = StationConfig(n, slot_rate=slot_rate, wait_s=GATHER_TIMEOUT_S)
     rate = telemetry_rate_for(n)
@@ -141,7 +178,8 @@ def measure(n: int, slot_rate: float) -> Measured:
     meter = ScaleMeter(n)
     drops_before = udp_receive_drops()
     began = time.perf_counter()
-    results = launch(scenario, config, meter)
+    with cpu_hog(hog):
+        results = launch(scenario, config, meter)
     wall = time.perf_counter() - began
     drops_after = udp_receive_drops()
     kernel = "n/a" if drops_before is None else drops_after - drops_before
@@ -151,7 +189,12 @@ def measure(n: int, slot_rate: float) -> Measured:
     gcs_cpu, vehicles_cpu = meter.cpu / meter.wall, meter.vehicles_cpu / meter.wall
     row = [
         n,
+        "yes" if hog else "no",
         slot_rate,
+        len(meter.rates),
+        min([slot_rate, *meter.rates]),
+        meter.holds,
+        meter.lost,
         config.network_count,
         len(config.groups()),
         round(rate, 2),
@@ -179,7 +222,7 @@ def measure(n: int, slot_rate: float) -> Measured:
     share = lost / max(meter.rx + meter.missing, 1)
     reached = all(r.report.reached for r in results)
     cpu = (gcs_cpu, vehicles_cpu)
-    return Measured(n, row, lost, share, reached, total, rx, tx, cpu)
+    return Measured(n, hog, row, lost, share, reached, total, rx, tx, cpu, meter.holds, meter.lost)
 
 
 def compile_apart() -> None:
@@ -207,9 +250,11 @@ def rmem_max() -> str:
 
 
 def plot(runs: list[Measured], path: str) -> None:
-    """Frames per second in and out of the GCS, CPU shares and peak memory against N."""
+    """Frames per second in and out of the GCS, CPU shares and peak memory against N (the runs
+    without a hog)."""
     from gcs.output.plots import plt, save
 
+    runs = [run for run in runs if not run.hog]
     n = [run.n for run in runs]
     figure, (frames, cpu, memory) = plt.subplots(1, 3, figsize=(15, 4.5))
     frames.plot(n, [r.rx_rate for r in runs], "o-", label="into the GCS")
@@ -257,28 +302,48 @@ def goals(runs: list[Measured]) -> list[str]:
     return out
 
 
-def size(text: str) -> tuple[int, float | None]:
-    """A --vehicles entry: N, or N:SLOTS_PER_S."""
-    n, _, rate = text.partition(":")
-    return int(n), float(rate) if rate else None
+def envelope(runs: list[Measured]) -> list[str]:
+    """Issue 20's goal for each run: no failsafe hold, no vehicle lost, every phase reached."""
+    out = []
+    for run in runs:
+        beside = " beside a CPU hog" if run.hog else ""
+        met = run.holds == 0 and run.vehicles_lost == 0 and run.reached
+        out.append(
+            f"goal: {run.n} vehicles{beside} on the defaults with no failsafe hold, no vehicle "
+            f"lost and every phase reached ({run.holds} holds, {run.vehicles_lost} lost, all "
+            f"reached: {run.reached}): {'met' if met else 'missed'}"
+        )
+    return out
+
+
+def size(text: str) -> tuple[int, float | None, bool]:
+    """A --vehicles entry: N, N:SLOTS_PER_S, either with +hog (a CPU hog beside the run)."""
+    hog = text.endswith("+hog")
+    n, _, rate = text.removesuffix("+hog").partition(":")
+    return int(n), float(rate) if rate else None, hog
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--vehicles", nargs="+", metavar="N[:SLOTS_PER_S]", help="default 15 100 250 1000:2"
+        "--vehicles",
+        nargs="+",
+        metavar="N[:SLOTS_PER_S][+hog]",
+        help="default 15 250 1000 1000+hog (slot rate: the default for N)",
     )
-    parser.add_argument("--slot-rate", type=float, help=f"default {DEFAULT_SLOT_RATE:g}")
     parser.add_argument("--plot", metavar="PNG", help=f"default {FULL['plot']}")
     args = parse_args(parser, FULL, QUICK)
     compile_apart()
     runs = []
-    for n, rate in map(size, args.vehicles):
-        rate = rate or args.slot_rate
-        print(f"flying the paper scenario with {n} vehicles at {rate:g} slots/s", flush=True)
-        runs.append(measure(n, rate))
+    for n, given, hog in map(size, args.vehicles):
+        rate = given or slot_rate_for(n)
+        beside = ", a CPU hog beside" if hog else ""
+        print(
+            f"flying the paper scenario with {n} vehicles at {rate:g} slots/s{beside}", flush=True
+        )
+        runs.append(measure(n, rate, hog))
     print(format_table(HEADERS, [run.row for run in runs]))
-    print("\n".join(goals(runs)))
+    print("\n".join(goals(runs) + envelope(runs)))
     print(f"net.core.rmem_max = {rmem_max()} bytes")
     if args.plot:
         plot(runs, args.plot)

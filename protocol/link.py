@@ -58,7 +58,8 @@ class Link:
     (`protocol.impaired_socket`); delays are in real (monotonic) seconds, so a caller must call
     poll() or send() often for held datagrams to leave on time.
     A thread may send while another receives or sends (a station's heartbeat keeps its period
-    while its loop is busy); one thread receives.
+    while its loop is busy); one thread receives. The frame hook is then called from both
+    (`protocol.networks.Networks.set_frame_hook` calls its hook one frame at a time).
     ``receive_buffer`` is the SO_RCVBUF asked for (`receive_buffer_for`), what queues while the
     caller is busy; ``receive_buffer_bytes`` is what the kernel granted. ``network`` tags what it
     receives, for a station that serves several (`protocol.networks`).

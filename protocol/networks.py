@@ -8,6 +8,7 @@ by the state's `network` field (docs/protocol.md).
 
 import math
 import select
+import threading
 from collections import defaultdict
 from collections.abc import Callable, Collection, Iterable, Sequence
 from contextlib import ExitStack
@@ -82,9 +83,20 @@ class Networks:
         return len(self.links)
 
     def set_frame_hook(self, hook: NetworkFrameHook | None) -> None:
-        """Let hook see every frame of every link, with the link's network."""
+        """Let hook see every frame of every link, with the link's network, one frame at a
+        time whichever thread sends or receives it."""
+        if hook is None:
+            for link in self.links:
+                link.on_frame = None
+            return
+        showing = threading.Lock()
+
+        def show(*args, network: int) -> None:
+            with showing:
+                hook(*args, network=network)
+
         for link in self.links:
-            link.on_frame = None if hook is None else partial(hook, network=link.network)
+            link.on_frame = partial(show, network=link.network)
 
     def poll(self, timeout: float | None = 0.0) -> list[Received]:
         """As `Link.poll`, over every link: each Received names its network."""

@@ -1,7 +1,6 @@
 """A link's counters (`LinkStats`) and its tally: what every part of the link reports to, which
 counts each frame and datagram and shows each frame to the link's frame hook."""
 
-import threading
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
@@ -98,16 +97,13 @@ class Tally:
         self.stats = LinkStats()
         self.on_frame = on_frame
         self.clock = clock
-        self._showing = threading.Lock()
-        """The hook sees one frame at a time, from whichever thread sends or receives it."""
 
     def show(
         self, direction: Direction, now: float, peer: SockAddr, raw: bytes, m: MAVLinkMessage | None
     ) -> None:
         """Let the frame hook see one frame."""
         if self.on_frame is not None:
-            with self._showing:
-                self.on_frame(direction, now, peer, raw, m)
+            self.on_frame(direction, now, peer, raw, m)
 
     def sent(self, frames: Sequence[Frame], addr: SockAddr, now: float) -> None:
         """A datagram of these frames left for addr: each frame is counted, and shown as sent at

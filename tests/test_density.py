@@ -24,11 +24,13 @@ from protocol.errors import InputError
 from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_buffer_for
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from vehicle_sim import paper
-from vehicle_sim.command import vehicle_config
+from vehicle_sim.command import plain_config, vehicle_config
 from vehicle_sim.options import (
     SLOT_RATES,
     arena,
     default_starts,
+    setpoint_period_for,
+    setpoint_timeout_for,
     slot_rate_for,
     swarm_frame_rate,
     telemetry_rate_for,
@@ -141,6 +143,22 @@ def test_the_slot_rate_by_default_keeps_the_swarms_decisions_bounded():
     args = parse(["vehicles", "--count=3", "--vehicles=1000", "--slot-rate=4"])
     assert vehicle_config(args, 1, (0.0, 0.0)).slot_rate == 4.0
     assert LaunchConfig(StationConfig(1000, slot_rate=slot_rate_for(1000))).swarm.slot_rate == 1.5
+
+
+def test_the_setpoint_stream_and_its_timeout_keep_the_swarms_setpoints_bounded():
+    """PX4's 1 s and a 0.4 s stream up to 200 vehicles; beyond, 500 setpoints a second for the
+    swarm and 2.5 stream periods of patience; a stock autopilot keeps its own 1 s."""
+    sizes = (15, 200, 250, 1000)
+    assert [setpoint_period_for(n) for n in sizes] == [0.4, 0.4, 0.5, 2.0]
+    assert [setpoint_timeout_for(n) for n in sizes] == [1.0, 1.0, 1.25, 5.0]
+    assert StationConfig(1000).order_period_s == 2.0 and StationConfig(15).order_period_s == 0.4
+    parse = build_parser().parse_args
+    args = parse(["vehicles", "--count=3", "--vehicles=1000"])
+    assert vehicle_config(args, 1, (0.0, 0.0)).failsafe.setpoint_timeout_s == 5.0
+    args = parse(["vehicles", "--count=3", "--vehicles=1000", "--setpoint-timeout=2"])
+    assert vehicle_config(args, 1, (0.0, 0.0)).failsafe.setpoint_timeout_s == 2.0
+    args = parse(["vehicles", "--count=3", "--vehicles=1000", "--plain"])
+    assert plain_config(args, 1, (0.0, 0.0)).setpoint_timeout_s == 1.0
 
 
 def test_telemetry_keeps_the_swarms_total_rate_bounded():

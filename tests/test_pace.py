@@ -40,8 +40,8 @@ def test_slots_taking_longer_than_their_period_lower_the_rate_to_what_the_statio
     assert pace.rate == 3.0 and pace.period == pytest.approx(1 / 3.0)
 
 
-def test_the_window_is_three_seconds_of_slots_and_at_least_three():
-    assert [Pace(rate).window_slots for rate in (6.0, 1.5, 1.0, 0.25)] == [18, 4, 3, 3]
+def test_the_window_is_ten_seconds_of_slots_and_at_least_five():
+    assert [Pace(rate).window_slots for rate in (6.0, 1.5, 1.0, 0.25)] == [60, 15, 10, 5]
 
 
 def test_one_stall_is_no_load_to_slow_down_for():
@@ -65,8 +65,8 @@ def test_a_little_behind_is_tolerated_and_far_behind_is_the_ladders_foot():
 
 def lowered_to_2(pace: Pace) -> Slots:
     slots = Slots(pace)
-    slots.run(pace.window_slots + 1, 1 / 2.0)
-    assert pace.rate == 2.0
+    while pace.rate != 2.0:
+        assert slots.run(1, 1 / 2.0) in ([], [PaceChange(2.0, pytest.approx(2 / 3))])
     return slots
 
 
@@ -78,22 +78,34 @@ def test_the_rate_goes_back_up_a_step_at_a_time_once_the_station_has_room():
     changes = slots.run(1, 1 / 2.0, busy=0.1)
     assert changes == [PaceChange(2.5, 0.0)]
     assert changes[0].text == "station has room: 2.5 slots/s"
-    raised = [c.rate for c in slots.run(200, 1 / 6.0, busy=0.1)]
+    raised = [c.rate for c in slots.run(400, 1 / 6.0, busy=0.1)]
     assert raised == [3.0, 4.0, 5.0, 6.0] and pace.rate == 6.0
 
 
 def test_a_busy_station_on_time_does_not_go_faster():
     pace = Pace(6.0)
     slots = lowered_to_2(pace)
-    assert slots.run(500, 1 / 2.0, busy=0.5) == []  # 0.5 x 2.5 / 2 > 0.6
+    assert slots.run(500, 1 / 2.0, busy=0.6) == []
     assert pace.rate == 2.0
 
 
 def test_a_rate_off_the_ladder_is_never_exceeded():
     pace = Pace(7.0)
     slots = Slots(pace)
-    assert slots.run(pace.window_slots + 1, 1 / 5.0)[0].rate == 5.0
-    assert [c.rate for c in slots.run(500, 1 / 7.0)] == [6.0, 7.0]
+    changes = slots.run(pace.window_slots + 1, 1 / 5.0) + slots.run(500, 1 / 7.0)
+    assert [c.rate for c in changes] == [5.0, 6.0, 7.0]
+    assert slots.run(500, 1 / 8.0) == [] and pace.rate == 7.0
+
+
+def test_a_raise_that_cannot_be_kept_goes_back_to_the_rate_before_it():
+    pace = Pace(6.0)
+    slots = lowered_to_2(pace)
+    slots.run(round(RAISE_AFTER_S * 2.0), 1 / 2.0)
+    assert pace.rate == 2.5
+    changes = []
+    while not changes:
+        changes = slots.run(1, 4.0)  # far behind: what it managed would be the ladder's foot
+    assert [c.rate for c in changes] == [2.0]
 
 
 def test_a_raise_taken_back_doubles_the_wait_for_the_next():

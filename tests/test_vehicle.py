@@ -739,6 +739,45 @@ def test_ticks_from_a_vehicle_or_in_real_time_are_refused_and_counted():
     assert real_time.slot == 0 and real_time.refused == {"tick in real time": 1}
 
 
+def clock(slot_rate: float):
+    return dialect.MAVLink_formation_clock_message(slot_rate)
+
+
+def test_in_real_time_it_decides_at_the_pace_its_station_sends():
+    vehicle = arm(make(slot_rate=6.0))
+    assert send(vehicle, clock(1.5)) == []
+    assert vehicle.slot_rate == 1.5 and vehicle.slot_period == pytest.approx(1 / 1.5)
+    send(vehicle, position_target(1, 400.0, 20.0))
+    state = vehicle.decide(0.0)
+    assert vehicle.velocity[0] == pytest.approx(1.5 * (state.next_x - state.x))
+
+
+@pytest.mark.parametrize(("rate", "follows"), [(6.0, False), (1.5, True)])
+def test_a_reference_state_1_s_old_is_six_slots_old_at_6_a_second_and_one_at_1_5(rate, follows):
+    """Too stale beyond 3 slots: at the station's slower pace the same second is fewer slots."""
+    vehicle = arm(make(slot_rate=6.0))
+    send(vehicle, clock(rate))
+    send(vehicle, follow(1, 2, 100.0, 0.0))
+    send(vehicle, state_of(40.0, 20.0), now=0.0, source=2)
+    assert moves(vehicle, 1.0) == follows
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, math.nan, math.inf, 101.0])
+def test_a_pace_that_is_no_rate_is_refused_with_a_statustext(rate):
+    vehicle = arm(make(slot_rate=6.0))
+    assert texts(send(vehicle, clock(rate))) == [f"clock refused: slot rate {rate:g} Hz"]
+    assert vehicle.slot_rate == 6.0
+
+
+def test_a_pace_from_a_vehicle_or_in_lockstep_is_ignored_and_counted():
+    real_time = arm(make(slot_rate=6.0))
+    assert send(real_time, clock(2.0), source=3) == []
+    assert real_time.slot_rate == 6.0 and real_time.refused == {"clock from a vehicle": 1}
+    lockstep = arm(make(lockstep=True))
+    assert send(lockstep, clock(2.0)) == []
+    assert lockstep.step_period is None and lockstep.refused == {"clock in lockstep": 1}
+
+
 # -- the failsafe --------------------------------------------------------------------------------
 # Defaults: hold after 3 s without a GCS, land 10 s later; hold after 1 s without setpoints.
 

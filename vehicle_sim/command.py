@@ -13,6 +13,7 @@ from protocol.errors import InputError, LinkError
 from protocol.mavlink import is_vehicle_sysid
 from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED, PlainConfig
 from vehicle_sim.common import CommonConfig
+from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
 from vehicle_sim.options import (
     add_failsafe_options,
     add_network_option,
@@ -87,7 +88,9 @@ def plain_config(args: argparse.Namespace, sysid: int, start) -> PlainConfig:
         **_common(args, sysid, start),
         firmware=FIRMWARES[args.autopilot or "px4"],
         max_speed=MAX_SPEED if args.max_speed is None else args.max_speed,
-        setpoint_timeout_s=args.setpoint_timeout,
+        setpoint_timeout_s=(
+            SETPOINT_TIMEOUT_S if args.setpoint_timeout is None else args.setpoint_timeout
+        ),  # a stock autopilot's is its own, whatever the swarm
     )
 
 

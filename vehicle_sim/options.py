@@ -26,7 +26,7 @@ from protocol.signing import key_from_hex
 from vehicle_sim import paper
 from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED
 from vehicle_sim.common import BEAT_IDS, TELEMETRY_IDS
-from vehicle_sim.failsafe import FailsafeTimes
+from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S, FailsafeTimes
 from vehicle_sim.params import RuleParams
 from vehicle_sim.setpoints import Arena
 
@@ -46,6 +46,14 @@ SLOT_RATES = (
 """The slot rates a swarm's default is one of (`slot_rate_for`), fastest first; a station that
 falls behind real time steps down them, and up again to the rate it was given
 (`gcs.station.pace`)."""
+
+
+SETPOINT_PERIOD_S = 0.4
+"""A station re-sends each vehicle its setpoint this often (2.5 Hz, above PX4's 2 Hz), in a
+swarm of up to 200..."""
+SWARM_SETPOINT_RATE = 500.0
+"""...and beyond, as rarely as keeps the whole swarm's setpoints at this many a second (each
+answered by an echo): at 1000 vehicles they, not the slots, were the station's load."""
 
 
 def point(text: str) -> np.ndarray:
@@ -228,6 +236,18 @@ def swarm_frame_rate(n: int, slot_rate: float, telemetry_hz: float | None = None
     return n * (slot_rate + len(TELEMETRY_IDS) * rate + beat)
 
 
+def setpoint_period_for(n: int) -> float:
+    """How often a station re-sends each vehicle of a swarm of n its setpoint (and its
+    FORMATION_FOLLOW, until it is acknowledged)."""
+    return max(SETPOINT_PERIOD_S, n / SWARM_SETPOINT_RATE)
+
+
+def setpoint_timeout_for(n: int) -> float:
+    """How long a vehicle of a swarm of n holds on without a setpoint, by default: PX4's 1 s
+    while its station streams at 2.5 Hz, 2.5 stream periods of a larger swarm's."""
+    return max(SETPOINT_TIMEOUT_S, 2.5 * setpoint_period_for(n))
+
+
 def add_size_option(parser: argparse.ArgumentParser, default: int | None, what: str) -> None:
     """--vehicles N, the swarm's size (default: `default`; `what`: the help)."""
     parser.add_argument("--vehicles", type=int, default=default, metavar="N", help=what)
@@ -293,19 +313,24 @@ def add_failsafe_options(parser: argparse.ArgumentParser) -> None:
         ("--land-after", times.land_after_s, "then land after this much longer"),
         (
             "--setpoint-timeout",
-            times.setpoint_timeout_s,
+            None,
             "real time: hold after this long without a setpoint if the goal is a setpoint's "
-            "(PX4's COM_OF_LOSS_T)",
+            f"(default {times.setpoint_timeout_s:g}, PX4's COM_OF_LOSS_T; in a swarm of more "
+            f"than {SWARM_SETPOINT_RATE * SETPOINT_PERIOD_S:g}: 2.5 x N / "
+            f"{SWARM_SETPOINT_RATE:g}, as its station streams them less often)",
         ),
     ):
-        group.add_argument(
-            option, type=float, default=default, metavar="S", help=f"{what} (default {default:g})"
-        )
+        shown = "" if default is None else f" (default {default:g})"
+        group.add_argument(option, type=float, default=default, metavar="S", help=what + shown)
 
 
 def failsafe_times(args: argparse.Namespace) -> FailsafeTimes:
-    """The FailsafeTimes the failsafe options describe (InputError on nonsense)."""
-    return FailsafeTimes(args.gcs_timeout, args.land_after, args.setpoint_timeout)
+    """The FailsafeTimes the failsafe options describe, the setpoint timeout by default the
+    swarm's (InputError on nonsense)."""
+    setpoint = args.setpoint_timeout
+    if setpoint is None:
+        setpoint = setpoint_timeout_for(swarm_size(args))
+    return FailsafeTimes(args.gcs_timeout, args.land_after, setpoint)
 
 
 def add_rule_options(parser: argparse.ArgumentParser) -> None:

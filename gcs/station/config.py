@@ -8,6 +8,7 @@ from gcs.evaluation.report import SimParams
 from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
+from vehicle_sim.options import setpoint_period_for
 
 
 @dataclass(frozen=True)
@@ -33,3 +34,10 @@ class StationConfig:
     admit_after_s: float = ADMIT_AFTER_S
     origin: Origin = DEFAULT_ORIGIN
     seed: int = 0
+
+    @property
+    def order_period_s(self) -> float:
+        """Orders are re-sent this often: setpoints streamed, FORMATION_FOLLOW until
+        acknowledged; less often in a larger swarm, whose vehicles wait longer for a setpoint
+        (`vehicle_sim.options.setpoint_period_for`)."""
+        return setpoint_period_for(self.vehicles)

@@ -48,9 +48,6 @@ from protocol.timers import Timer
 
 __all__ = ["PhaseResult", "Station", "StationConfig", "StationError"]
 
-ORDER_PERIOD_S = 0.4
-"""Orders are re-sent this often: setpoints streamed above 2 Hz, FORMATION_FOLLOW until
-acknowledged."""
 DEAF_GRACE_S = 0.5
 """A turn may keep the station from its sockets this long and count as listening; longer, the
 time is not counted as the vehicles' silence (docs/faults.md)."""
@@ -288,30 +285,31 @@ class Station:
             self.pilots.of(key).ask(self.swarm.vehicles[key], now)
 
     def _stream_orders(self) -> None:
-        """Orders every ORDER_PERIOD_S; FORMATION_FOLLOW until acknowledged, and again to a
-        vehicle holding in its failsafe (its next order resumes it)."""
-        flight, now = self._flight, self.now()
+        """Orders every config.order_period_s; FORMATION_FOLLOW until acknowledged, and again to
+        a vehicle holding in its failsafe (its next order resumes it)."""
+        flight, now, period = self._flight, self.now(), self.config.order_period_s
         if flight is None:
             return
         for i, (key, order) in enumerate(zip(flight.members, flight.messages, strict=True)):
-            if key in self.roster.lost or now - flight.sent_s[i] < ORDER_PERIOD_S:
+            if key in self.roster.lost or now - flight.sent_s[i] < period:
                 continue
             vehicle, pilot = self.swarm.vehicles[key], self.pilots.of(key)
-            if is_follow(order) and pilot.acknowledged(vehicle, order) and not vehicle.holding():
-                continue
-            self.inbox.take(pilot.order(vehicle, order, now))
-            flight.sent_s[i] = now
+            acknowledged = is_follow(order) and pilot.acknowledged(vehicle, order)
+            if not acknowledged or vehicle.holding():
+                self.inbox.take(pilot.order(vehicle, order, now))
+            flight.sent_s[i] = now  # sent, or found acknowledged: looked at again in a period
 
     def _keep_setpoints(self) -> None:
         """On the beacon's thread: each setpoint streamed to a vehicle of ours again once it is
-        ORDER_PERIOD_S old, however long the loop's turn (stock autopilots' streams are their
-        pilots')."""
+        config.order_period_s old, however long the loop's turn (stock autopilots' streams are
+        their pilots')."""
         with self._flying:
             flight, now, own_rule = self._flight, self.now(), self.pilots.own_rule
+            period = self.config.order_period_s
             if flight is None:
                 return
             for i, (key, order) in enumerate(zip(flight.members, flight.messages, strict=True)):
-                if is_follow(order) or now - flight.sent_s[i] < ORDER_PERIOD_S:
+                if is_follow(order) or now - flight.sent_s[i] < period:
                     continue
                 if key not in self.roster.lost and self.pilots.of(key) is own_rule:
                     own_rule.order(self.swarm.vehicles[key], order, now)

@@ -17,22 +17,25 @@ from itertools import pairwise
 
 from vehicle_sim.options import SLOT_RATES
 
-WINDOW_S = 3.0
-"""The station judges whether it keeps up on its last slots of this many seconds..."""
-WINDOW_SLOTS = 3
+WINDOW_S = 10.0
+"""The station judges whether it keeps up on its last slots of this many seconds (a phase's
+start, its orders and every vehicle's new state at once, is a burst of a few seconds; its
+vehicles' failsafes do not wait on the judgement: `gcs.station.beacon`)..."""
+WINDOW_SLOTS = 5
 """...and at least this many slots: a slow clock is judged on whole slots."""
 BEHIND = 0.2
 """The window's median slot this much longer than its period (a fifth of real time lost): lower
 the rate to what the station managed."""
 ON_TIME = 0.05
 """The window's median slot at most this much longer than its period: the station keeps up."""
-ROOM = 0.6
-"""Raise the rate only if the station's share of the CPU, scaled to the faster rate, stays
-under this: its load grows with the rate."""
-RAISE_AFTER_S = 5.0
-"""Seconds at a rate, the station keeping up with room to spare, before it goes one step up;
-doubled each time a raise had to be taken back, so that a station starved by another process
-does not see-saw."""
+ROOM = 0.5
+"""Raise the rate only if the station's share of the CPU stays under this. Not all of its load
+grows with the rate (a vehicle's beat and telemetry do not): a raise it cannot keep is taken
+back, and the next waits twice as long."""
+RAISE_AFTER_S = WINDOW_S
+"""Seconds at a rate, the station keeping up with room to spare, before it goes one step up (a
+full window of the rate's own slots); doubled each time a raise had to be taken back, so that a
+station starved by another process does not see-saw."""
 MAX_RAISE_AFTER_S = 160.0
 
 
@@ -99,24 +102,27 @@ class Pace:
         return max(0.0, 1.0 - self.period / taken) if taken > 0 else 0.0
 
     def _lower(self, behind: float, now: float, cpu_s: float) -> PaceChange | None:
-        """The fastest rate the station managed, at least one step down."""
+        """The fastest rate the station managed, at least one step down; after a raise, the
+        rate before it (what queued while it tried is no measure of the slower rate)."""
         managed = self.rate * (1.0 - behind) * (1 + 1e-9)  # a rate just kept is kept
         slower = [r for r in SLOT_RATES if r < self.rate]
         if not slower:
             return None
-        self.rate = next((r for r in slower if r <= managed), slower[-1])
         if self._raised:
+            self.rate = slower[0]
             self._raise_after_s = min(2 * self._raise_after_s, MAX_RAISE_AFTER_S)
+        else:
+            self.rate = next((r for r in slower if r <= managed), slower[-1])
         self._raised = False
         self._restart(now, cpu_s)
         return PaceChange(self.rate, behind)
 
     def _raise(self, now: float, cpu_s: float) -> PaceChange | None:
         """One step up, if the station's share of the CPU since the last change leaves room
-        for it (else it is weighed again as long after)."""
+        (else it is weighed again as long after)."""
         faster = min([r for r in SLOT_RATES if r > self.rate] + [self.chosen])
         wall, cpu = now - self._mark[0], cpu_s - self._mark[1]
-        roomy = wall > 0 and cpu / wall * faster / self.rate < ROOM
+        roomy = wall > 0 and cpu / wall < ROOM
         self._mark = (now, cpu_s)
         if not roomy:
             return None

@@ -85,7 +85,7 @@ class Pilot(ABC):
 
     @abstractmethod
     def order(self, vehicle: Tracked, order: MAVLinkMessage, now: float) -> list[Taken]:
-        """Send the vehicle its order for the phase (again every ORDER_PERIOD_S)."""
+        """Send the vehicle its order for the phase (again every `StationConfig.order_period_s`)."""
 
     @abstractmethod
     def relay(
