@@ -124,3 +124,21 @@ def test_a_raise_taken_back_doubles_the_wait_for_the_next():
             slots.run(1, 1.3 / faster)
     expected = [min(RAISE_AFTER_S * 2**k, MAX_RAISE_AFTER_S) for k in range(7)]
     assert all(0 <= wait - at_least < 1.0 for wait, at_least in zip(waits, expected, strict=True))
+
+
+def test_a_raise_that_holds_brings_the_wait_back_to_its_first():
+    """Once the hog is gone, the station climbs back a step every window, not ever slower."""
+    pace = Pace(6.0)
+    slots = lowered_to_2(pace)
+    while pace.rate == 2.0:
+        slots.run(1, 1 / 2.0)
+    while pace.rate == 2.5:  # which cannot be kept: the next raise waits twice as long
+        slots.run(1, 1.3 / 2.5)
+    began = slots.now
+    while pace.rate == 2.0:
+        slots.run(1, 1 / 2.0)
+    assert slots.now - began == pytest.approx(2 * RAISE_AFTER_S, abs=0.5)
+    began = slots.now
+    while pace.rate == 2.5:  # this one holds
+        slots.run(1, 1 / 6.0)
+    assert slots.now - began == pytest.approx(RAISE_AFTER_S, abs=0.5)

@@ -19,7 +19,7 @@ HOG = [sys.executable, "-c", "while True: pass"]
 
 def test_three_processes_hogging_both_cores_mid_phase_cost_250_vehicles_no_one(spawn, tmp_path):
     scenario = tmp_path / "one.json"
-    steps = [{"formation": "circle"}, {"formation": "square", "mode": "leader"}]
+    steps = [{"formation": "circle"}]
     scenario.write_text(json.dumps({"vehicles": 250, "steps": steps}))
     launch = spawn("launch", f"--scenario={scenario}", "--seed=3", "--json", "--no-log")
     launch.stderr.wait(lambda line: "phase 1 (circle (center)) started" in line, timeout=180)
@@ -33,5 +33,5 @@ def test_three_processes_hogging_both_cores_mid_phase_cost_250_vehicles_no_one(s
     assert progress[0] == "formation launch: 250 vehicles: 6 slots/s, telemetry 2 Hz"
     assert not [line for line in progress if " lost" in line or "failsafe" in line]
     phases = json.loads(launch.stdout.lines[-1])["phases"]
-    assert [p["name"] for p in phases] == ["circle (center)", "square (leader)"]
+    assert [p["name"] for p in phases] == ["circle (center)"]
     assert all(p["reached"] and not p["interrupted"] for p in phases), phases

@@ -35,7 +35,7 @@ back, and the next waits twice as long."""
 RAISE_AFTER_S = WINDOW_S
 """Seconds at a rate, the station keeping up with room to spare, before it goes one step up (a
 full window of the rate's own slots); doubled each time a raise had to be taken back, so that a
-station starved by another process does not see-saw."""
+station starved by another process does not see-saw, and back to this once a raise held."""
 MAX_RAISE_AFTER_S = 160.0
 
 
@@ -88,9 +88,11 @@ class Pace:
         behind = self._behind()
         if behind >= BEHIND:
             return self._lower(behind, now, cpu_s)
-        due = now - self._mark[0] >= self._raise_after_s
         last = self._ends[-1] - self._ends[-2]
         kept = behind <= ON_TIME and last <= 1.5 * self.period  # not a slot just ended late
+        if kept and self._raised:  # the last raise held a full window: no see-saw to fear
+            self._raised, self._raise_after_s = False, RAISE_AFTER_S
+        due = now - self._mark[0] >= self._raise_after_s
         if kept and due and self.rate < self.chosen:
             return self._raise(now, cpu_s)
         return None
