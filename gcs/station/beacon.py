@@ -7,6 +7,7 @@ for its setpoint timeout (docs/processes.md#overload)."""
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -17,6 +18,10 @@ from protocol.timers import Timer
 
 KEEP_PERIOD_S = 0.1
 """How often the thread looks for setpoints due again."""
+SWITCH_INTERVAL_S = 0.0005
+"""The interpreter's thread switch interval while a beacon runs. Every sendto gives up the GIL,
+and taking it back from a loop busy on the CPU waits out the switch interval: at Python's 5 ms,
+250 setpoints took up to 1.3 s to send, longer than a vehicle's setpoint timeout."""
 
 
 class Beacon:
@@ -36,6 +41,7 @@ class Beacon:
         self._thread = threading.Thread(target=self._run, name="station beacon", daemon=True)
 
     def start(self) -> None:
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._thread.start()
 
     def stop(self) -> None:
