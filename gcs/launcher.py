@@ -21,16 +21,22 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
 
 from gcs.planning.scenario import Scenario
+from gcs.sitl import Instance, instance, px4_leftovers
 from gcs.station import PhaseResult, Station, StationConfig
 from gcs.station.events import VehicleExited
 from gcs.station.observer import Observer
 from protocol.errors import InputError
+from protocol.geodetic import Origin, to_geodetic
 from protocol.impair import Impairment
 from protocol.link import receive_buffer_for
 from protocol.mavlink import DEFAULT_TELEMETRY_RATE, MAX_NETWORKS, is_vehicle_sysid, vehicle_id
@@ -54,9 +60,11 @@ class LaunchConfig:
     the station's link, which every datagram to or from a vehicle crosses (a relayed state
     twice); per_process: vehicles per process (None: sized for the machine, `spread`); plain:
     how many vehicles, the last ones, are plain autopilots of this autopilot (None: px4) at this
-    max_speed (None: U_max x slot rate, what the hosted rule needs); networks: how many MAVLink
+    max_speed (None: U_max x slot rate, what the hosted rule needs), refusing to arm for boot_s
+    after start (None: as the autopilot was measured to); networks: how many MAVLink
     networks the vehicles are shared over, as evenly as can be (None: as many as they need, 250
-    vehicles each)."""
+    vehicles each); sitl: how many of the last vehicles are real SITL autopilots of each kind
+    (`gcs.sitl`, after the plain ones, one network only), their binaries sitl_binaries."""
 
     station: StationConfig
     seed: int = 0
@@ -67,12 +75,17 @@ class LaunchConfig:
     plain: int = 0
     autopilot: str | None = None
     max_speed: float | None = None
+    boot_s: float | None = None
     networks: int | None = None
+    sitl: tuple[tuple[str, int], ...] = ()
+    sitl_binaries: Mapping[str, Path] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not 1 <= self.network_count <= MAX_NETWORKS:
             raise InputError(f"--networks must be 1 to {MAX_NETWORKS}, got {self.networks}")
         check_room(self.station.vehicles, self.network_count)
+        if self.sitl and self.network_count > 1:
+            raise InputError("--sitl flies in one MAVLink network: at most 250 vehicles")
         for _, count in self.network_shares:
             spread(count, self.per_process)  # InputError if it cannot
         self._check_plain()
@@ -104,12 +117,27 @@ class LaunchConfig:
         cuts = [n * j // k for j in range(k + 1)]
         return [(first, end - first) for first, end in pairwise(cuts)]
 
+    @property
+    def sitl_count(self) -> int:
+        return sum(count for _, count in self.sitl)
+
+    @property
+    def simulated(self) -> int:
+        """How many vehicles are ours to start (own rule or plain): all but the SITL ones."""
+        return self.station.vehicles - self.sitl_count
+
     def _check_plain(self) -> None:
-        n = self.station.vehicles
+        n = self.simulated
+        if n < 0:
+            raise InputError(
+                f"--sitl: {self.sitl_count} SITL vehicles, more than the {self.station.vehicles}"
+            )
         if not 0 <= self.plain <= n:
             raise InputError(f"--plain must be between 0 and the {n} vehicles, got {self.plain}")
-        if not self.plain and (self.autopilot, self.max_speed) != (None, None):
-            raise InputError("--autopilot and --max-speed are for plain vehicles (--plain K)")
+        if not self.plain and (self.autopilot, self.max_speed, self.boot_s) != (None,) * 3:
+            raise InputError(
+                "--autopilot, --max-speed and --boot-time are for plain vehicles (--plain K)"
+            )
         if self.max_speed is not None and not (
             math.isfinite(self.max_speed) and self.max_speed > 0
         ):
@@ -119,15 +147,31 @@ class LaunchConfig:
         """The system id of the first plain vehicle of a network (past its last one when it has
         none)."""
         first, _ = self.network_shares[network]
-        return self.station.vehicles - self.plain + 1 - first
+        return self.simulated - self.plain + 1 - first
 
     def groups(self) -> list[tuple[int, range]]:
-        """Every vehicle process's (network, system ids), each of one kind."""
-        return [
-            (network, sysids)
-            for network, (_, count) in enumerate(self.network_shares)
-            for sysids in by_kind(spread(count, self.per_process), self.first_plain(network))
-        ]
+        """Every vehicle process's (network, system ids), each of one kind (no SITL ones)."""
+        groups = []
+        for network, (_, count) in enumerate(self.network_shares):
+            own = count - (self.sitl_count if network == 0 else 0)
+            if own:
+                ids = by_kind(spread(own, self.per_process), self.first_plain(network))
+                groups += [(network, sysids) for sysids in ids]
+        return groups
+
+    def sitl_instances(self, port: int, starts: np.ndarray, root: Path) -> list[Instance]:
+        """Every SITL instance: system ids after our vehicles', homes at their start points."""
+        instances, sysid = [], self.simulated + 1
+        for kind, count in self.sitl:
+            for _ in range(count):
+                north, east = (float(v) for v in starts[sysid - 1])
+                latitude, longitude, altitude = to_geodetic(self.station.origin, north, east)
+                home = Origin(float(latitude), float(longitude), float(altitude))
+                folder = root / f"{kind}-{sysid}"
+                binary = self.sitl_binaries[kind]
+                instances.append(instance(kind, binary, sysid, home, port, folder))
+                sysid += 1
+        return instances
 
 
 def spread(n: int, per_process: int | None = None, cpus: int | None = None) -> list[range]:
@@ -183,6 +227,8 @@ def vehicles_command(
         command += ["--plain", f"--max-speed={speed!r}"]
         if config.autopilot is not None:
             command.append(f"--autopilot={config.autopilot}")
+        if config.boot_s is not None:
+            command.append(f"--boot-time={config.boot_s!r}")
     return command
 
 
@@ -209,10 +255,23 @@ class Children:
         self._on_exit = on_exit
         self._previous_handler = None
 
-    def start(self, sysids: Sequence[int], command: list[str]) -> None:
+    def start(
+        self,
+        sysids: Sequence[int],
+        command: list[str],
+        cwd: Path | None = None,
+        env: Mapping[str, str] | None = None,
+    ) -> None:
+        """A child for these vehicle ids (in folder cwd, with env added to ours)."""
         preexec = _die_with_parent if sys.platform.startswith("linux") else None
         process = subprocess.Popen(
-            command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, preexec_fn=preexec
+            command,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=None if env is None else subprocess.DEVNULL,
+            preexec_fn=preexec,
+            cwd=cwd,
+            env=None if env is None else os.environ | dict(env),
         )
         self.processes |= dict.fromkeys(sysids, process)
 
@@ -276,7 +335,11 @@ def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list
         VehicleExited(vehicle, status).tell(observer, time.time())
 
     starts = random_start(swarm.size, swarm.seed, side=start_side_for(swarm.size))
-    with contextlib.closing(networks), Children(exited) as children:
+    with (
+        contextlib.closing(networks),
+        tempfile.TemporaryDirectory(prefix="formation-sitl-") as root,
+        Children(exited) as children,
+    ):
         for network, sysids in config.groups():
             first = shares[network][0] + sysids[0] - 1
             port = networks.links[network].port
@@ -284,5 +347,15 @@ def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list
             command = vehicles_command(sysids, port, starts_of, config, network)
             children.start([vehicle_id(network, s) for s in sysids], command)
             children.check()
-        station = Station(networks, config.station, observer, check=children.check)
-        return station.run(scenario)
+        sitl = config.sitl_instances(networks.links[0].port, starts, Path(root))
+        try:
+            for one in sitl:
+                children.start([vehicle_id(0, one.sysid)], one.argv, one.folder, one.env)
+            station = Station(networks, config.station, observer, check=children.check)
+            return station.run(scenario)
+        finally:
+            children.stop()
+            for one in sitl:
+                if one.kind == "px4":
+                    for leftover in px4_leftovers(one.sysid - 1):
+                        leftover.unlink(missing_ok=True)

@@ -1,4 +1,5 @@
-"""The one place the project imports MAVLink from: MAVLink 2 only, formation dialect, conventions.
+"""The one place the project imports MAVLink from: the formation dialect, sent as MAVLink 2 only
+(MAVLink 1 frames are read, as ArduPilot's first ones may be), and conventions.
 
 ``MAVLINK20`` is set before anything imports ``pymavlink.mavutil`` (which reads it once, on first
 import). Everyone else writes ``from protocol.mavlink import dialect`` and uses its message
@@ -8,7 +9,7 @@ classes, e.g. ``dialect.MAVLink_formation_tick_message(slot=7, phase=1)``.
 import os
 import sys
 from enum import IntFlag
-from typing import NewType
+from typing import NamedTuple, NewType
 
 os.environ["MAVLINK20"] = "1"
 
@@ -74,6 +75,31 @@ def vehicle_name(vehicle: VehicleId) -> str:
     """A swarm-wide id as people read it: the system id, "NETWORK:SYSID" beyond the first."""
     network, sysid = network_of(vehicle)
     return f"{network}:{sysid}" if network else str(sysid)
+
+
+class FrameHeader(NamedTuple):
+    """What the header of a MAVLink frame says, and its payload."""
+
+    system_id: int
+    component_id: int
+    sequence: int
+    msgid: int
+    payload: bytes
+    signed: bool
+
+
+def frame_header(data: bytes) -> FrameHeader:
+    """The header of a whole MAVLink 2 or MAVLink 1 frame (one the link accepted)."""
+    if data[0] == dialect.PROTOCOL_MARKER_V1:
+        return FrameHeader(data[3], data[4], data[2], data[5], data[6 : 6 + data[1]], False)
+    msgid = data[7] | data[8] << 8 | data[9] << 16
+    signed = bool(data[2] & dialect.MAVLINK_IFLAG_SIGNED)
+    return FrameHeader(data[5], data[6], data[4], msgid, data[10 : 10 + data[1]], signed)
+
+
+def frame_source(data: bytes) -> int:
+    """The source system id of a whole MAVLink 2 or MAVLink 1 frame."""
+    return data[3] if data[0] == dialect.PROTOCOL_MARKER_V1 else data[5]
 
 
 class StateFlag(IntFlag):

@@ -1,9 +1,11 @@
 """Builders for the standard messages whose conventions the project fixes (docs/protocol.md)."""
 
+from protocol.geodetic import DEGREES_E7, Origin, to_geodetic
 from protocol.mavlink import (
     TYPE_MASK_POSITION_ONLY,
     TYPE_MASK_POSITION_YAW,
     VEHICLE_COMPID,
+    MAVLinkMessage,
     dialect,
 )
 
@@ -11,6 +13,20 @@ MAVLINK_VERSION = 3
 """HEARTBEAT.mavlink_version as every MAVLink 2 stack sends it."""
 
 
+STREAMS_HZ = {
+    dialect.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    dialect.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    dialect.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    dialect.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    dialect.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.0,
+    dialect.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0.0,
+    dialect.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.0,
+    dialect.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.0,
+}
+"""The telemetry a station asks of a stock autopilot, which may stream nothing unasked
+(ArduCopter, measured), and how often; 0: not at all (PX4 streams these at 50 Hz each unasked,
+measured: 290 frames a second a vehicle in all)."""
 STATUSTEXT_BYTES = 50
 """STATUSTEXT.text holds at most this many bytes."""
 
@@ -69,4 +85,59 @@ def position_target(
         afz=0.0,
         yaw=0.0 if yaw is None else yaw,
         yaw_rate=0.0,
+    )
+
+
+def global_position_target(
+    target_system: int,
+    origin: Origin,
+    x: float,
+    y: float,
+    altitude: float,
+    *,
+    target_component: int = VEHICLE_COMPID,
+) -> dialect.MAVLink_set_position_target_global_int_message:
+    """SET_POSITION_TARGET_GLOBAL_INT, position only, in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: the
+    local (x, y) around origin, altitude metres above the vehicle's home. A stock autopilot's
+    LOCAL_NED frame is around its own EKF origin, which is not the station's."""
+    latitude, longitude, _ = to_geodetic(origin, x, y)
+    return dialect.MAVLink_set_position_target_global_int_message(
+        time_boot_ms=0,
+        target_system=target_system,
+        target_component=target_component,
+        coordinate_frame=dialect.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        type_mask=TYPE_MASK_POSITION_ONLY,
+        lat_int=round(float(latitude) * DEGREES_E7),
+        lon_int=round(float(longitude) * DEGREES_E7),
+        alt=altitude,
+        vx=0.0,
+        vy=0.0,
+        vz=0.0,
+        afx=0.0,
+        afy=0.0,
+        afz=0.0,
+        yaw=0.0,
+        yaw_rate=0.0,
+    )
+
+
+def stream_requests(target_system: int) -> list[MAVLinkMessage]:
+    """The MAV_CMD_SET_MESSAGE_INTERVAL of every stream in STREAMS_HZ."""
+    return [message_interval(target_system, msgid, hz) for msgid, hz in STREAMS_HZ.items()]
+
+
+def message_interval(target_system: int, msgid: int, hz: float) -> MAVLinkMessage:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: stream message msgid at hz (0: stop it)."""
+    return dialect.MAVLink_command_long_message(
+        target_system,
+        VEHICLE_COMPID,
+        dialect.MAV_CMD_SET_MESSAGE_INTERVAL,
+        0,
+        float(msgid),
+        1e6 / hz if hz else -1.0,
+        0,
+        0,
+        0,
+        0,
+        0,
     )

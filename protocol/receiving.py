@@ -2,7 +2,9 @@
 address learned) or counted as dropped, and shown to the frame hook either way.
 
 Each datagram holds whole frames: a frame cut off at the end of a datagram is counted as
-truncated and dropped, and never joins with the next datagram from that peer.
+truncated and dropped, and never joins with the next datagram from that peer. MAVLink 1 frames
+are accepted (ArduPilot may send its first ones so) unless the link signs: a MAVLink 1 frame
+cannot carry a signature.
 """
 
 import logging
@@ -10,14 +12,13 @@ from collections.abc import Collection
 from dataclasses import dataclass
 
 from protocol.address import SockAddr
-from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.mavlink import MAVLinkMessage, dialect, frame_header
 from protocol.peers import AddressBook
 from protocol.signing import Parser
 from protocol.stats import Tally
 
 logger = logging.getLogger(__name__)
 
-_MARKER_V1 = 0xFE
 _MARKER_V2 = 0xFD
 _BAD_DATA_REASONS = (("Bad prefix", "bad_prefix"), ("CRC", "bad_crc"), ("incompat", "bad_flags"))
 
@@ -101,11 +102,8 @@ class Receiver:
                 self._drop(now, peer, raw, _classify(m.reason))
             return
         if isinstance(m, dialect.MAVLink_unknown):
-            self._stats.unknown_msgid[_frame_msgid(raw)] += 1
+            self._stats.unknown_msgid[frame_header(raw).msgid] += 1
             self._tally.show("rx", now, peer, raw, None)
-            return
-        if raw[0] == _MARKER_V1:
-            self._drop(now, peer, raw, "mavlink1")
             return
         sysid = m.get_srcSystem()
         if self._allowed is not None and sysid not in self._allowed:
@@ -125,8 +123,3 @@ class Receiver:
 def _classify(reason: str) -> str:
     """Short counter key for a pymavlink bad-data reason."""
     return next((key for needle, key in _BAD_DATA_REASONS if needle in reason), "bad_frame")
-
-
-def _frame_msgid(raw: bytes) -> int:
-    """Message id from a frame's header (MAVLink_unknown only keeps it in its type name)."""
-    return int.from_bytes(raw[7:10], "little") if raw[0] == _MARKER_V2 else raw[5]

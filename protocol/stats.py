@@ -32,7 +32,7 @@ class LinkStats:
     rx_bytes: int = 0
     tx_bytes: int = 0
     malformed: Counter[str] = field(default_factory=Counter)
-    """Dropped frames by reason: bad_prefix, bad_crc, bad_flags, truncated, mavlink1, bad_frame."""
+    """Dropped frames by reason: bad_prefix, bad_crc, bad_flags, truncated, bad_frame."""
     unknown_msgid: Counter[int] = field(default_factory=Counter)
     """Dropped frames of message ids the dialect lacks, by id."""
     unsigned: int = 0

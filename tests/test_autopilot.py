@@ -2,12 +2,14 @@
 PX4 or ArduPilot copter does. In-process with explicit times: arming, modes, PX4's offboard rules
 (a setpoint stream > 2 Hz to switch, COM_OF_LOSS_T to fall back to HOLD), flight at the speed
 limit, refusals, geodetic setpoints, FORMATION_* ignored; then one `formation vehicle --plain`
-process on real loopback sockets."""
+process on real loopback sockets. These vehicles boot at once (boot_s=0) and fly at ALTITUDE:
+the measured boot, take-off, landing and streams are tests/test_autopilot_flight.py's."""
 
 from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -18,15 +20,8 @@ from protocol.geodetic import DEFAULT_ORIGIN, Origin, to_geodetic
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import position_target
-from vehicle_sim.autopilot import (
-    ARDUPILOT,
-    MAX_SPEED,
-    PX4,
-    PX4_HOLD,
-    PX4_OFFBOARD,
-    PlainConfig,
-    PlainVehicle,
-)
+from vehicle_sim.autopilot import MAX_SPEED, PlainConfig, PlainVehicle
+from vehicle_sim.firmware import ARDUPILOT, PX4, PX4_BOOT_S, PX4_HOLD, PX4_OFFBOARD
 from vehicle_sim.setpoints import Arena
 
 START = (10.0, 20.0)
@@ -40,10 +35,13 @@ CUSTOM = dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 ARMED_FLAG = dialect.MAV_MODE_FLAG_SAFETY_ARMED
 DT = 0.05
 """Its control period (CONTROL_RATE_HZ) and the GCS's setpoint period here (20 Hz, as MAVSDK)."""
+ALTITUDE = 10.0
+"""m above home: the setpoints' (PX4 takes off for a setpoint above the ground)."""
 
 
-def make(**config) -> PlainVehicle:
-    return PlainVehicle(PlainConfig(sysid=3, start=START, **config), 0.0)
+def make(boot_s: float | None = 0.0, **config) -> PlainVehicle:
+    """A plain vehicle at START, started at 0 and booted at once (boot_s=None: as measured)."""
+    return PlainVehicle(PlainConfig(sysid=3, start=START, boot_s=boot_s, **config), 0.0)
 
 
 def send(vehicle: PlainVehicle, msg, now: float = 0.0) -> list:
@@ -52,8 +50,10 @@ def send(vehicle: PlainVehicle, msg, now: float = 0.0) -> list:
     return [from_system(reply, vehicle.sysid, VEHICLE_COMPID) for reply in replies]
 
 
-def command(cmd: int, p1: float = 0.0, p2: float = 0.0, p3: float = 0.0):
-    return dialect.MAVLink_command_long_message(3, VEHICLE_COMPID, cmd, 0, p1, p2, p3, 0, 0, 0, 0)
+def command(cmd: int, *params: float):
+    """COMMAND_LONG to vehicle 3: its param1... (the rest 0)."""
+    padded = (*params, *(0.0,) * (7 - len(params)))
+    return dialect.MAVLink_command_long_message(3, VEHICLE_COMPID, cmd, 0, *padded)
 
 
 def ask(vehicle: PlainVehicle, cmd: int, *params: float, now: float = 0.0):
@@ -67,8 +67,8 @@ def offboard(vehicle: PlainVehicle, now: float = 0.0):
     return ask(vehicle, SET_MODE, CUSTOM, 6, 0, now=now)
 
 
-def setpoint(x: float, y: float, yaw: float | None = None):
-    return position_target(3, x, y, yaw=yaw)
+def setpoint(x: float, y: float, yaw: float | None = None, altitude: float = ALTITUDE):
+    return position_target(3, x, y, -altitude, yaw=yaw)
 
 
 def flying(now: float = 0.0, **config) -> PlainVehicle:
@@ -97,12 +97,13 @@ def fly(vehicle: PlainVehicle, target, start: float, until: float, period: float
 
 
 def test_it_announces_itself_as_a_disarmed_px4_quadrotor_in_hold():
-    beat, extended, gps, home = make().beat_messages(0.0)
+    beat, extended, gps, home, status = make().beat_messages(0.0)
     assert (beat.type, beat.autopilot) == (dialect.MAV_TYPE_QUADROTOR, dialect.MAV_AUTOPILOT_PX4)
     assert beat.base_mode == CUSTOM and beat.custom_mode == PX4_HOLD == (4 << 16) | (3 << 24)
     assert beat.system_status == dialect.MAV_STATE_STANDBY
     assert extended.landed_state == dialect.MAV_LANDED_STATE_ON_GROUND
     assert gps.fix_type == dialect.GPS_FIX_TYPE_3D_FIX and home.get_type() == "HOME_POSITION"
+    assert status.get_type() == "SYS_STATUS"  # (measured: PX4 streams it unasked)
 
 
 def test_as_ardupilot_it_announces_itself_as_an_ardupilot_copter_in_stabilize():
@@ -395,6 +396,7 @@ def test_ardupilot_guided_takes_setpoints_without_a_stream_and_holds_the_last_on
     send(vehicle, setpoint(*GOAL), 0.0)  # outside GUIDED: ignored
     assert ask(vehicle, SET_MODE, CUSTOM, 4, now=1.0) == (ACCEPTED, [])
     assert vehicle.mode == "GUIDED" and vehicle.heartbeat().custom_mode == 4
+    assert ask(vehicle, dialect.MAV_CMD_NAV_TAKEOFF, *(0.0,) * 6, ALTITUDE, now=1.0)[0] == ACCEPTED
     vehicle.step(2.0)
     assert tuple(vehicle.position) == START
     [echo] = send(vehicle, setpoint(*GOAL), 2.0)
@@ -443,6 +445,7 @@ def test_its_report_is_its_exact_state_with_autopilot_and_mode():
         "commands": {"MAV_CMD_COMPONENT_ARM_DISARM": 1, "MAV_CMD_DO_SET_MODE": 1},
         "autopilot": "px4",
         "mode": "OFFBOARD",
+        "altitude": vehicle.altitude,
     }
     assert PX4.name == "px4"
 
@@ -453,7 +456,8 @@ def test_its_report_is_its_exact_state_with_autopilot_and_mode():
 @pytest.mark.process
 def test_a_plain_vehicle_process_arms_switches_to_offboard_flies_and_holds(spawn, hub: Link):
     origin = "--origin=-33.9,18.4,12"
-    child = spawn(*vehicle_args(3, hub.port, "--plain", origin, f"--start={START[0]},{START[1]}"))
+    start = f"--start={START[0]},{START[1]}"
+    child = spawn(*vehicle_args(3, hub.port, "--plain", origin, start, "--boot-time=0"))
     got = receive(hub, lambda g: of_type(g, "GLOBAL_POSITION_INT") and of_type(g, "HEARTBEAT"))
     beat = of_type(got, "HEARTBEAT")[0]
     assert (beat.autopilot, beat.custom_mode) == (dialect.MAV_AUTOPILOT_PX4, PX4_HOLD)
@@ -469,7 +473,12 @@ def test_a_plain_vehicle_process_arms_switches_to_offboard_flies_and_holds(spawn
         hub.send(command(cmd, *params), to=3)
         return of_type(receive(hub, lambda g: of_type(g, "COMMAND_ACK")), "COMMAND_ACK")[0].result
 
-    assert acked(ARM, 1.0) == ACCEPTED
+    # Arming retried every second while refused, as the station does: --boot-time=0 arms at
+    # once where `formation vehicle` passes it on, the measured 35 s of PX4 where it does not.
+    deadline = time.monotonic() + PX4_BOOT_S + 10.0
+    while (armed := acked(ARM, 1.0)) == REJECTED and time.monotonic() < deadline:
+        time.sleep(1.0)
+    assert armed == ACCEPTED
     assert acked(SET_MODE, CUSTOM, 6, 0) == REJECTED  # no setpoint stream yet
     hub.send(dialect.MAVLink_formation_follow_message(3, VEHICLE_COMPID, 1, 0, 0.0, 0.0), to=3)
     hub.send(setpoint(*GOAL), to=3)  # the stream starts
@@ -487,4 +496,5 @@ def test_a_plain_vehicle_process_arms_switches_to_offboard_flies_and_holds(spawn
     ]
     report = child.report()
     assert report["position"] == list(GOAL) and report["mode"] == "HOLD"
-    assert report["refused"] == {"command": 1} and report["link"]["rx_by_type"]["FORMATION_FOLLOW"]
+    refused = {k: v for k, v in report["refused"].items() if k != "arming"}
+    assert refused == {"command": 1} and report["link"]["rx_by_type"]["FORMATION_FOLLOW"]

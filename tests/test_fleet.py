@@ -36,8 +36,9 @@ from protocol.impair import Impairment
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import position_target
 from vehicle_sim import vehicle as vehicle_module
-from vehicle_sim.autopilot import ARDUPILOT, PlainConfig
+from vehicle_sim.autopilot import PlainConfig
 from vehicle_sim.common import CommonConfig
+from vehicle_sim.firmware import ARDUPILOT
 from vehicle_sim.fleet import IMPAIRED_WAIT_S, Fleet, serve_fleet
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
@@ -236,7 +237,10 @@ def test_in_real_time_a_fleet_keeps_every_vehicles_clocks(hub):
 
 
 def test_a_fleet_of_plain_autopilots_arms_takes_guided_and_flies_to_its_setpoints(hub):
-    configs = [PlainConfig(k, (20.0 * k, 0.0), firmware=ARDUPILOT, max_speed=50.0) for k in (1, 2)]
+    configs = [
+        PlainConfig(k, (20.0 * k, 0.0), firmware=ARDUPILOT, max_speed=50.0, boot_s=0.0)
+        for k in (1, 2)
+    ]
     guided = (dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT.setpoint_mode)
     with served(configs, hub.port) as vehicles:
         receive(hub, lambda g: {r.msg.get_srcSystem() for r in g} == {1, 2})
@@ -244,7 +248,11 @@ def test_a_fleet_of_plain_autopilots_arms_takes_guided_and_flies_to_its_setpoint
             hub.send(arm_command(sysid), to=sysid)
             mode = [dialect.MAV_CMD_DO_SET_MODE, 0, *guided, 0, 0, 0, 0, 0]
             hub.send(dialect.MAVLink_command_long_message(sysid, VEHICLE_COMPID, *mode), to=sysid)
-            hub.send(position_target(sysid, 20.0 * sysid, 30.0), to=sysid)
+            takeoff = [dialect.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10.0]
+            hub.send(
+                dialect.MAVLink_command_long_message(sysid, VEHICLE_COMPID, *takeoff), to=sysid
+            )
+            hub.send(position_target(sysid, 20.0 * sysid, 30.0, -10.0), to=sysid)
 
         def there(got: list) -> bool:
             last = {r.msg.get_srcSystem(): r.msg for r in got if r.msg.get_type() == "HEARTBEAT"}
@@ -255,7 +263,7 @@ def test_a_fleet_of_plain_autopilots_arms_takes_guided_and_flies_to_its_setpoint
     assert sorted((a.get_srcSystem(), a.command, a.result) for a in acks) == sorted(
         (k, cmd, dialect.MAV_RESULT_ACCEPTED)
         for k in (1, 2)
-        for cmd in (ARM, dialect.MAV_CMD_DO_SET_MODE)
+        for cmd in (ARM, dialect.MAV_CMD_DO_SET_MODE, dialect.MAV_CMD_NAV_TAKEOFF)
     )
     assert {
         r.msg.get_srcSystem() for r in got if r.msg.get_type() == "POSITION_TARGET_LOCAL_NED"
@@ -348,7 +356,10 @@ def test_the_launcher_runs_one_kind_of_vehicle_in_each_process():
     [
         (["--vehicles=6", "--plain=7"], "--plain must be between 0 and the 6 vehicles, got 7"),
         (["--plain=-1"], "--plain must be between 0 and the 15 vehicles, got -1"),
-        (["--autopilot=px4"], "--autopilot and --max-speed are for plain vehicles (--plain K)"),
+        (
+            ["--autopilot=px4"],
+            "--autopilot, --max-speed and --boot-time are for plain vehicles (--plain K)",
+        ),
         (["--plain=2", "--max-speed=0"], "--max-speed must be a finite m/s > 0, got 0.0"),
     ],
 )  # fmt: skip

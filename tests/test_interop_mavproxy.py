@@ -104,7 +104,7 @@ def test_mavproxy_routes_a_mixed_swarm_that_flies_without_collision(spawn, tmp_p
     n, seed = 4, 2
     gcs = spawn(
         "gcs", "--listen=udpin:127.0.0.1:0", f"--vehicles={n}", f"--seed={seed}", "--json",
-        "--events", "--no-log", "--wait=60",
+        "--events", "--no-log", "--wait=60", "--altitude=2",
     )  # fmt: skip
     outputs = [free_port() for _ in range(n)]
     tlog = tmp_path / "mavproxy.tlog"
@@ -118,7 +118,7 @@ def test_mavproxy_routes_a_mixed_swarm_that_flies_without_collision(spawn, tmp_p
     swarm = [f"--seed={seed}", f"--vehicles={n}"]
     connects = [f"--connect=udpout:127.0.0.1:{port}" for port in outputs[:2]]
     fleet = spawn("vehicles", "--count=2", *connects, *swarm)
-    plain = ["--plain", "--max-speed=40"]  # U_max x slot rate: 5 m x 6 Hz = 30 m/s
+    plain = ["--plain", "--max-speed=40", "--boot-time=0"]  # U_max x slot rate: 30 m/s
     stock = [
         spawn(*vehicle_args(3, outputs[2], *swarm, *plain, "--autopilot=px4")),
         spawn(*vehicle_args(4, outputs[3], *swarm, *plain, "--autopilot=ardupilot")),
@@ -176,7 +176,7 @@ def mavproxy_log(tlog: Path, monkeypatch) -> Seen:
         elif kind == "GLOBAL_POSITION_INT":
             north, east, _ = to_local(DEFAULT_ORIGIN, msg.lat / 1e7, msg.lon / 1e7)
             seen.places[system] = (float(north), float(east))
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and system == GCS_SYSID:
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT" and system == GCS_SYSID:
             seen.setpoints[msg.target_system] += 1
     log.close()
     return seen

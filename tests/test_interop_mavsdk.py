@@ -105,14 +105,15 @@ def test_mavsdk_discovers_reads_arms_and_moves_the_vehicle(spawn):
 
 
 def test_mavsdk_flies_a_plain_vehicle_by_px4s_rules(spawn):
-    with connected(spawn, 6, "--plain", "--max-speed=20") as (system, vehicle):
+    with connected(spawn, 6, "--plain", "--max-speed=20", "--boot-time=0") as (system, vehicle):
         telemetry = Telemetry(system)
         wait_until(lambda: telemetry.flight_mode() == FlightMode.HOLD, "not in HOLD at boot")
         at_start_around_the_origin(telemetry)
         Action(system).arm()
         wait_until(telemetry.armed, "not armed")
         offboard = Offboard(system)
-        offboard.set_position_ned(PositionNedYaw(GOAL[0], GOAL[1], 0.0, 90.0))
+        # 10 m up: a PX4 flies a setpoint on the ground nowhere (measured of PX4 SITL)
+        offboard.set_position_ned(PositionNedYaw(GOAL[0], GOAL[1], -10.0, 90.0))
         offboard.start()  # MAVSDK streams the setpoint before it asks for OFFBOARD
         wait_until(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, "not in OFFBOARD")
         wait_position(telemetry, *GOAL, within=1e-3)
@@ -120,7 +121,7 @@ def test_mavsdk_flies_a_plain_vehicle_by_px4s_rules(spawn):
         latitude, longitude, _ = to_geodetic(DEFAULT_ORIGIN, *there)
         relative = PositionGlobalYaw.AltitudeType.REL_HOME
         offboard.set_position_global(
-            PositionGlobalYaw(float(latitude), float(longitude), 0.0, 0.0, relative)
+            PositionGlobalYaw(float(latitude), float(longitude), 10.0, 0.0, relative)
         )
         wait_position(telemetry, *there, within=0.02)
         offboard.stop()

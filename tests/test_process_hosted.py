@@ -28,10 +28,11 @@ def test_a_mixed_swarm_of_processes_flies_a_circle_then_a_line_without_collision
         "--events",
         "--no-log",
         "--wait=60",
+        "--altitude=2",
     )
     port = gcs_port(gcs)
     # A plain vehicle's speed limit must reach U_max x slot rate: 5 m x 6 Hz = 30 m/s.
-    plain = ["--plain", "--max-speed=40"]
+    plain = ["--plain", "--max-speed=40", "--boot-time=0"]
     kinds = {1: [], 2: plain, 3: [], 4: [*plain, "--autopilot=ardupilot"]}
     for sysid, extra in kinds.items():
         spawn(*vehicle_args(sysid, port, f"--seed={seed}", f"--vehicles={n}", *extra))

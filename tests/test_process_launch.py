@@ -161,7 +161,15 @@ def command_line(pid: int) -> list[str]:
 
 
 def test_a_mixed_swarm_two_of_six_plain_flies_the_paper_scenario_without_collision(spawn, tmp_path):
-    launch = spawn("launch", "--vehicles=6", "--plain=2", "--slot-rate=10", "--json")
+    launch = spawn(
+        "launch",
+        "--vehicles=6",
+        "--plain=2",
+        "--boot-time=0",
+        "--altitude=2",
+        "--slot-rate=10",
+        "--json",
+    )
     groups = by_kind(spread(6), 5)
     commands = [command_line(pid) for pid in vehicle_pids(launch.pid, len(groups))]
     plain = sorted(
@@ -207,8 +215,8 @@ def test_plain_vehicles_only_fly_a_scenario_around_the_origin_given(spawn, tmp_p
     scenario.write_text(json.dumps({"vehicles": 4, "area": 10000, "steps": steps}))
     cape_town = Origin(-33.9, 18.4, 12.0)
     launch = spawn(
-        "launch", f"--scenario={scenario}", "--plain=4", "--autopilot=ardupilot",
-        "--origin=-33.9,18.4,12", "--json",
+        "launch", f"--scenario={scenario}", "--plain=4", "--autopilot=ardupilot", "--boot-time=0",
+        "--altitude=2", "--origin=-33.9,18.4,12", "--json",
     )  # fmt: skip
     assert launch.wait(timeout=180) == 0, "\n".join(launch.stderr.lines)
     result = json.loads(launch.stdout.lines[-1])
@@ -231,7 +239,8 @@ def test_plain_vehicles_only_fly_a_scenario_around_the_origin_given(spawn, tmp_p
 
 def test_a_mixed_swarm_over_two_networks_flies_the_paper_scenario(spawn, tmp_path):
     launch = spawn(
-        "launch", "--vehicles=8", "--networks=2", "--plain=2", "--slot-rate=12", "--json"
+        "launch", "--vehicles=8", "--networks=2", "--plain=2", "--boot-time=0", "--altitude=2",
+        "--slot-rate=12", "--json",
     )  # fmt: skip
     assert launch.wait(timeout=240) == 0, "\n".join(launch.stderr.lines)
     result = json.loads(launch.stdout.lines[-1])

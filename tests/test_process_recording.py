@@ -83,10 +83,10 @@ def test_the_scene_gives_every_vehicle_a_location_fix_around_the_stations_origin
     log, origin, where = tmp_path / "run.mcap", Origin(-33.9, 18.4, 12.0), "--origin=-33.9,18.4,12"
     gcs = spawn(
         "gcs", "--listen=udpin:127.0.0.1:0", "--vehicles=3", "--formation=line", where,
-        f"--log={log}", "--json",
+        f"--log={log}", "--json", "--altitude=2",
     )  # fmt: skip
     port = gcs_port(gcs)
-    for sysid, kind in ((1, []), (2, []), (3, ["--plain", "--max-speed=40"])):
+    for sysid, kind in ((1, []), (2, []), (3, ["--plain", "--max-speed=40", "--boot-time=0"])):
         spawn(*vehicle_args(sysid, port, "--vehicles=3", where, *kind))
     assert gcs.wait(timeout=120) == 0, "\n".join(gcs.stderr.lines)
     recording = read_recording(log)

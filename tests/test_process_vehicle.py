@@ -136,15 +136,14 @@ def test_in_lockstep_it_decides_only_on_ticks_and_repeats_lost_answers(spawn, hu
 
 def _garbage(sysid_of_stranger: int) -> list[bytes]:
     """Random bytes (no frame start among them), a truncated frame, a bad CRC, an unknown
-    message id, MAVLink 1."""
+    message id."""
     mav = dialect.MAVLink(None, srcSystem=sysid_of_stranger, srcComponent=1)
     good = dialect.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav)
     bad_crc = good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]])
     header = struct.pack("<BBBBBBBHB", 0xFD, 2, 0, 0, 0, sysid_of_stranger, 1, 0xF000, 0)
     unknown = header + b"\x01\x02\x00\x00"
-    mavlink1 = dialect.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav, force_mavlink1=True)
     noise = bytes(b for b in os.urandom(96) if b not in (0xFD, 0xFE))
-    return [noise, good[:-4], bad_crc, unknown, mavlink1]
+    return [noise, good[:-4], bad_crc, unknown]
 
 
 def test_bad_input_is_counted_and_strangers_refused_and_it_keeps_working(spawn, hub):
@@ -164,7 +163,7 @@ def test_bad_input_is_counted_and_strangers_refused_and_it_keeps_working(spawn, 
     dropped = report["link"]["dropped"]
     assert dropped["malformed_bad_prefix"] >= 1
     assert dropped["malformed_bad_crc"] == 1 and dropped["malformed_truncated"] == 1
-    assert dropped["unknown_msgid"] == 1 and dropped["malformed_mavlink1"] == 1
+    assert dropped["unknown_msgid"] == 1
     assert report["refused"] == {
         "tick from a vehicle": 1,
         "order from a vehicle": 1,

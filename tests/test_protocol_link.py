@@ -188,11 +188,13 @@ def test_unknown_message_id_is_counted_by_id(hub: Link, raw) -> None:
     assert hub.stats.unknown_msgid == {59999: 2}
 
 
-def test_mavlink1_frames_are_refused(hub: Link, raw) -> None:
-    raw(pack(heartbeat(dialect.MAV_TYPE_GCS), mavlink1=True))
-    settle(hub, lambda: hub.stats.rx_dropped == 1)
-    assert hub.stats.malformed == {"mavlink1": 1}
-    assert hub.peers == {}
+def test_mavlink1_frames_are_accepted_as_frames(hub: Link, raw) -> None:
+    """ArduPilot's first frames may be MAVLink 1: they are frames like any other."""
+    raw(pack(heartbeat(dialect.MAV_TYPE_QUADROTOR), mavlink1=True) + pack(tick(6)))
+    got = receive(hub, 2)
+    assert [r.msg.get_type() for r in got] == ["HEARTBEAT", "FORMATION_TICK"]
+    assert got[0].msg.get_srcSystem() == 9 and got[0].msg.type == dialect.MAV_TYPE_QUADROTOR
+    assert hub.stats.rx_dropped == 0 and 9 in hub.peers
 
 
 def test_random_bytes_never_raise_and_every_byte_reaches_the_hook(hub: Link, raw) -> None:

@@ -76,6 +76,17 @@ def test_unsigned_frames_are_refused(hub: Link) -> None:
     assert hub.peers == {}
 
 
+def test_mavlink1_frames_are_refused_by_a_signing_link(hub: Link) -> None:
+    """A MAVLink 1 frame cannot carry a signature."""
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=VEHICLE_COMPID)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+        beat = dialect.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+        raw.sendto(beat.pack(mav, force_mavlink1=True), ("127.0.0.1", hub.port))
+        assert receive(hub) == []
+    assert hub.stats.unsigned == 1
+    assert hub.peers == {}
+
+
 def test_frames_signed_with_another_key_are_refused(hub: Link) -> None:
     with vehicle(hub, OTHER_KEY) as v:
         v.send(tick())

@@ -258,6 +258,18 @@ def test_every_dialect_message_decodes_as_pymavlink_decodes_it() -> None:
         assert document == expected, cls.msgname
 
 
+def test_a_mavlink1_frame_decodes_as_its_mavlink2_twin() -> None:
+    """ArduPilot's first frames may be MAVLink 1: recorded, they read as any other."""
+    position = dialect.MAVLink_global_position_int_message(
+        5, 473977420, 85455940, 488, 10, 0, 0, 0, 9
+    )
+    status = dialect.MAVLink_statustext_message(2, b"Arm: Need Position Estimate")
+    for msg in (position, status):
+        v1, v2 = (dialect.MAVLink(None, srcSystem=7, srcComponent=8) for _ in range(2))
+        decoded = Decoder().json(msg.pack(v1, force_mavlink1=True))
+        assert decoded is not None and decoded == Decoder().json(msg.pack(v2))
+
+
 def test_nan_fields_become_null() -> None:
     mav = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
     command = dialect.MAVLink_command_long_message(1, 1, 400, 0, 1, float("nan"), 0, 0, 0, 0, 0)

@@ -21,7 +21,7 @@ from gcs.station import Station, StationConfig
 from gcs.station.observer import EventKind, NullObserver
 from gcs.station.pilots import recognise
 from gcs.station.pilots.ardupilot import ArduPilot
-from gcs.station.pilots.handshake import COMMAND_TIMEOUT_S, Handshake
+from gcs.station.pilots.handshake import READY_TIMEOUT_S, Handshake
 from gcs.station.pilots.hosted import KIND_WAIT_S
 from gcs.station.pilots.px4 import Px4
 from gcs.station.swarm import OWN_RULE, Swarm
@@ -29,12 +29,16 @@ from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, to_geodetic
 from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from protocol.messages import heartbeat
-from vehicle_sim.autopilot import ARDUPILOT, PX4_HOLD, PX4_OFFBOARD, PlainConfig, PlainVehicle
+from vehicle_sim.autopilot import PlainConfig, PlainVehicle
+from vehicle_sim.firmware import ARDUPILOT, PX4_HOLD, PX4_OFFBOARD
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 from vehicle_sim.process import open_link, serve
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
+ALTITUDE_M = 2.0
+"""A low flight altitude: plain vehicles climb and land at the rates measured of the real ones,
+and 10 m would add half a minute to every flight here."""
 ACCEPTED, DENIED = dialect.MAV_RESULT_ACCEPTED, dialect.MAV_RESULT_DENIED
 ARM, SET_MODE = dialect.MAV_CMD_COMPONENT_ARM_DISARM, dialect.MAV_CMD_DO_SET_MODE
 
@@ -46,6 +50,13 @@ def autopilot_heartbeat(sysid: int, autopilot: int):
 
 def local_position(sysid: int, x: float, y: float):
     msg = dialect.MAVLink_local_position_ned_message(0, x, y, 0, 0, 0, 0)
+    return from_system(msg, sysid)
+
+
+def global_position(sysid: int, x: float, y: float, lat_lon: tuple[int, int] | None = None):
+    lat, lon, _ = to_geodetic(DEFAULT_ORIGIN, np.array(x), np.array(y), np.array(0.0))
+    lat_lon = lat_lon or (round(float(lat) * DEGREES_E7), round(float(lon) * DEGREES_E7))
+    msg = dialect.MAVLink_global_position_int_message(0, *lat_lon, 0, 0, 0, 0, 0, 0)
     return from_system(msg, sysid)
 
 
@@ -62,7 +73,7 @@ def test_a_px4_or_ardupilot_heartbeat_without_a_state_is_a_stock_autopilot_after
     swarm.heard(autopilot_heartbeat(2, dialect.MAV_AUTOPILOT_ARDUPILOTMEGA), 0.0)
     swarm.heard(autopilot_heartbeat(3, dialect.MAV_AUTOPILOT_GENERIC), 0.0)
     for sysid in (1, 2, 3):
-        swarm.heard(local_position(sysid, 10.0, 20.0), 0.0)
+        swarm.heard(global_position(sysid, 10.0, 20.0), 0.0)
     assert recognise(swarm, KIND_WAIT_S - 0.1) == []
     decided = recognise(swarm, KIND_WAIT_S)
     assert [(v.sysid, v.kind) for v in decided] == [
@@ -76,73 +87,114 @@ def test_a_px4_or_ardupilot_heartbeat_without_a_state_is_a_stock_autopilot_after
 def test_a_state_makes_a_vehicle_own_rule_whatever_its_autopilot():
     swarm = Swarm()
     swarm.heard(autopilot_heartbeat(1, dialect.MAV_AUTOPILOT_PX4), 0.0)
-    swarm.heard(local_position(1, 1.0, 2.0), 0.0)
+    swarm.heard(global_position(1, 1.0, 2.0), 0.0)
     state = dialect.MAVLink_formation_state_message(0, 0, 1.0, 2.0, 1.0, 2.0, 0)
     swarm.heard(from_system(state, 1), 0.5)
     assert recognise(swarm, KIND_WAIT_S) == []
     assert swarm.vehicles[1].kind == OWN_RULE
 
 
-def test_a_stock_autopilot_needs_a_position_and_takes_one_from_global_position_int():
+def test_a_stock_autopilot_is_placed_by_global_position_int_alone():
+    """A real PX4's LOCAL_POSITION_NED is around its own EKF origin (measured: three PX4s 15 m
+    apart read a few metres from (0, 0)); ArduCopter's GLOBAL_POSITION_INT reads 0, 0 until its
+    EKF has an origin (measured)."""
     swarm = Swarm()
     swarm.heard(autopilot_heartbeat(1, dialect.MAV_AUTOPILOT_PX4), 0.0)
+    swarm.heard(local_position(1, 0.1, -3.5), 0.0)
+    swarm.heard(global_position(1, 0.0, 0.0, lat_lon=(0, 0)), 0.0)
     assert recognise(swarm, KIND_WAIT_S) == []  # no position yet
-    lat, lon, _ = to_geodetic(DEFAULT_ORIGIN, np.array(120.0), np.array(-80.0), np.array(0.0))
-    msg = dialect.MAVLink_global_position_int_message(
-        0, round(float(lat) * DEGREES_E7), round(float(lon) * DEGREES_E7), 0, 0, 0, 0, 0, 0
-    )
-    swarm.heard(from_system(msg, 1), 1.0)
+    swarm.heard(global_position(1, 120.0, -80.0), 1.0)
     (vehicle,) = recognise(swarm, KIND_WAIT_S)
-    assert np.allclose(vehicle.reported, (120.0, -80.0), atol=0.02)  # 1e-7 degrees: 1.1 cm
+    assert np.allclose(vehicle.geodetic, (120.0, -80.0), atol=0.02)  # 1e-7 degrees: 1.1 cm
+    assert np.allclose(vehicle.placed, (120.0, -80.0), atol=0.02)
 
 
 # -- arming and the setpoint mode -------------------------------------------------------------
 
 
-def test_the_handshake_arms_then_sets_px4_offboard_and_retries_until_acknowledged():
-    handshake = Handshake(Px4.mode, 0.0)
-    arm = handshake.due(1, 0.0)
-    assert (arm.command, arm.param1) == (ARM, 1.0)
-    assert handshake.due(1, 0.5) is None
-    assert handshake.due(1, 1.0).command == ARM  # no answer: again
-    handshake.acknowledged(ack(ARM, ACCEPTED), 1.2)
-    mode = handshake.due(1, 1.2)
+def handshake_of(kind, now: float = 0.0, timeout_s: float = READY_TIMEOUT_S) -> Handshake:
+    return Handshake(kind.mode, kind.steps(10.0), 10.0, timeout_s, now)
+
+
+def test_the_handshake_sets_px4_offboard_then_arms_and_retries_until_acknowledged():
+    handshake = handshake_of(Px4)
+    mode = handshake.due(1, 0.0)
     assert (mode.command, mode.param1, mode.param2, mode.param3) == (SET_MODE, 1.0, 6.0, 0.0)
-    handshake.acknowledged(ack(SET_MODE, dialect.MAV_RESULT_TEMPORARILY_REJECTED), 1.3)
+    assert handshake.due(1, 0.5) is None
+    assert handshake.due(1, 1.0).command == SET_MODE  # no answer: again
+    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 1.2)
+    arm = handshake.due(1, 1.2)
+    assert (arm.command, arm.param1) == (ARM, 1.0)
+    handshake.acknowledged(ack(ARM, dialect.MAV_RESULT_TEMPORARILY_REJECTED), 1.3)
     assert not handshake.done and handshake.failure is None
-    assert handshake.due(1, 1.9).command == SET_MODE  # rejected for now: tried again
-    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 2.0)
+    assert handshake.waiting == "arming: MAV_RESULT_TEMPORARILY_REJECTED"
+    assert handshake.due(1, 1.9).command == ARM  # rejected for now: tried again
+    handshake.acknowledged(ack(ARM, ACCEPTED), 2.0)
+    assert not handshake.done and handshake.waiting == "the climb to 10 m"
+    handshake.climbed(7.9, 2.5)
+    assert not handshake.done
+    handshake.climbed(8.1, 2.6)
     assert handshake.done and handshake.due(1, 3.0) is None
 
 
+def test_ardupilot_refuses_arming_while_it_boots_and_is_asked_again_saying_why():
+    """Measured: ArduCopter answers FAILED for about 41 s, with an "Arm: ..." STATUSTEXT."""
+    handshake = handshake_of(ArduPilot)
+    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 0.1)
+    for t in range(1, 40):
+        assert handshake.due(1, float(t)).command == ARM
+        handshake.acknowledged(
+            ack(ARM, dialect.MAV_RESULT_FAILED), t + 0.1, "Arm: Need Position Estimate"
+        )
+    assert handshake.failure is None
+    assert handshake.waiting == "arming: Arm: Need Position Estimate"
+    handshake.acknowledged(ack(ARM, ACCEPTED), 41.5)
+    takeoff = handshake.due(1, 41.5)
+    assert (takeoff.command, takeoff.param7) == (dialect.MAV_CMD_NAV_TAKEOFF, 10.0)
+
+
 def test_the_handshake_asks_again_for_the_mode_a_heartbeat_since_shows_it_left():
-    handshake = Handshake(Px4.mode, 0.0)
-    handshake.acknowledged(ack(ARM, ACCEPTED), 0.0)
-    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 1.0)
-    handshake.heartbeat(PX4_HOLD, 0.9, 1.1)  # sent before the switch
-    handshake.heartbeat(PX4_OFFBOARD, 1.5, 1.5)
+    handshake = handshake_of(Px4)
+    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 0.0)
+    handshake.acknowledged(ack(ARM, ACCEPTED), 1.0)
+    handshake.climbed(10.0, 1.2)
+    handshake.heartbeat(PX4_HOLD, True, 0.9, 1.1)  # sent before the switch
+    handshake.heartbeat(PX4_OFFBOARD, True, 1.5, 1.5)
     assert handshake.done
-    handshake.heartbeat(PX4_HOLD, 3.0, 3.0)  # it fell back to HOLD
-    assert not handshake.done and handshake.due(1, 3.0).command == SET_MODE
-    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 3.1)
+    handshake.heartbeat(PX4_HOLD, True, 300.0, 300.0)  # it fell back to HOLD, long after
+    assert not handshake.done and handshake.due(1, 300.0).command == SET_MODE
+    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 300.1)
     assert handshake.done
 
 
-def test_the_handshake_sets_ardupilot_guided():
-    handshake = Handshake(ArduPilot.mode, 0.0)
-    handshake.acknowledged(ack(ARM, ACCEPTED), 0.1)
-    assert handshake.due(1, 0.1).param2 == 4.0
+def test_the_handshake_sets_ardupilot_guided_arms_and_takes_off():
+    handshake = handshake_of(ArduPilot)
+    assert handshake.due(1, 0.0).param2 == 4.0
+    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 0.1)
+    assert handshake.due(1, 0.1).command == ARM
 
 
-def test_a_refusal_or_silence_ends_the_handshake_with_a_sentence():
-    refused = Handshake(Px4.mode, 0.0)
-    refused.acknowledged(ack(ARM, DENIED), 0.1)
-    assert refused.failure == "arming refused (MAV_RESULT_DENIED)" and not refused.done
-    silent = Handshake(Px4.mode, 0.0)
-    silent.acknowledged(ack(ARM, ACCEPTED), 0.0)
-    assert silent.due(1, COMMAND_TIMEOUT_S) is not None
-    assert silent.due(1, COMMAND_TIMEOUT_S + 0.1) is None
-    assert silent.failure == f"the setpoint mode not accepted within {COMMAND_TIMEOUT_S:g} s"
+def test_a_refusal_for_good_or_silence_ends_the_handshake_with_a_sentence():
+    refused = handshake_of(Px4)
+    refused.acknowledged(ack(SET_MODE, DENIED), 0.1)
+    assert refused.failure == "the setpoint mode refused (MAV_RESULT_DENIED)" and not refused.done
+    silent = handshake_of(Px4, timeout_s=30.0)
+    silent.acknowledged(ack(SET_MODE, ACCEPTED), 0.0)
+    assert silent.due(1, 30.0) is not None
+    assert silent.due(1, 30.1) is None
+    assert silent.failure == "not ready within 30 s: waiting for arming"
+
+
+def test_landing_sends_nav_land_until_accepted_and_asks_no_mode_back():
+    handshake = handshake_of(Px4)
+    handshake.acknowledged(ack(SET_MODE, ACCEPTED), 0.0)
+    handshake.acknowledged(ack(ARM, ACCEPTED), 0.5)
+    handshake.climbed(10.0, 1.2)
+    handshake.land(60.0)
+    assert handshake.due(1, 60.0).command == dialect.MAV_CMD_NAV_LAND
+    handshake.acknowledged(ack(dialect.MAV_CMD_NAV_LAND, ACCEPTED), 60.2)
+    handshake.heartbeat(PX4_HOLD, True, 61.0, 61.0)
+    assert handshake.due(1, 62.0) is None and handshake.waiting == "touch-down"
 
 
 # -- stations flying stock autopilots -----------------------------------------------------------
@@ -155,7 +207,9 @@ def float32_start(n: int, seed: int) -> np.ndarray:
 
 def plain(sysid: int, start, **options) -> PlainConfig:
     # U_max x slot rate must not exceed the speed limit (docs/processes.md, "Vehicle kinds").
-    return PlainConfig(sysid, tuple(start), telemetry_rate=50.0, max_speed=200.0, **options)
+    return PlainConfig(
+        sysid, tuple(start), telemetry_rate=50.0, max_speed=200.0, boot_s=0.0, **options
+    )
 
 
 class Events(NullObserver):
@@ -176,22 +230,23 @@ def test_plain_vehicles_alone_in_lockstep_end_where_the_batch_simulator_ends(fle
     configs[1] = dataclasses.replace(configs[1], firmware=ARDUPILOT)
     vehicles = fleet(configs, hub.port)
     scenario = dataclasses.replace(PAPER, vehicles=n)
-    config = StationConfig(n, sim=SimParams(rule), lockstep=True, wait_s=30.0, seed=seed)
+    config = StationConfig(
+        n, altitude=ALTITUDE_M, sim=SimParams(rule), lockstep=True, wait_s=30.0, seed=seed
+    )
     events = Events()
     station = Station(hub, config, events)
     results = station.run(scenario)
-    # At once: a stock PX4 leaves OFFBOARD 1 s after its setpoints stop, as they do now.
-    modes = [v.mode for v in vehicles]
+    modes = [(v.mode, v.armed) for v in vehicles]
     runs = simulate_scenario(start, scenario, SimParams(rule), seed)
     assert [r.report.slots for r in results] == [run.report.slots for run in runs]
     assert all(r.report.reached and r.report.collisions == 0 for r in results)
     models = np.array([station.pilots.of(k + 1).vehicles[k + 1].model.position for k in range(n)])
     assert np.abs(models - runs[-1].trajectory[-1]).max() <= 1e-9
-    flown = np.array([v.position for v in vehicles])  # where the autopilots flew: the setpoints
-    assert np.abs(flown - runs[-1].trajectory[-1]).max() < 1e-3
+    flown = np.array([v.position for v in vehicles])  # where the autopilots flew: the setpoints,
+    assert np.abs(flown - runs[-1].trajectory[-1]).max() < 0.0056  # to 1e-7 degrees (1.1 cm)
     kinds = {e["vehicle"]: e["kind"] for e in events.of(EventKind.VEHICLE_KIND)}
     assert kinds == {1: "px4", 2: "ardupilot", 3: "px4", 4: "px4"}
-    assert modes == ["OFFBOARD", "GUIDED", "OFFBOARD", "OFFBOARD"]
+    assert modes == [("LAND", False)] * 4  # landed where they ended, and disarmed
 
 
 def test_a_mixed_swarm_in_real_time_flies_a_circle_and_a_line_without_collision(fleet, hub):
@@ -202,7 +257,7 @@ def test_a_mixed_swarm_in_real_time_flies_a_circle_and_a_line_without_collision(
     fleet(own + stock, hub.port)
     steps = (Step("circle", Mode.CENTER), Step("line", Mode.LEADER, leader=0))
     scenario = Scenario("mixed", n, 6000.0, steps)
-    config = StationConfig(n, slot_rate=rate, wait_s=30.0, seed=seed)
+    config = StationConfig(n, altitude=ALTITUDE_M, slot_rate=rate, wait_s=30.0, seed=seed)
     station = Station(hub, config)
     results = station.run(scenario)
     assert all(r.report.reached and r.report.collisions == 0 for r in results)
@@ -244,7 +299,14 @@ def test_a_stock_autopilot_that_refuses_or_never_answers_is_left_out_and_the_res
     threads = serve_threads(odd, hub.port, running)
     try:
         events = Events()
-        config = StationConfig(n, slot_rate=rate, wait_s=KIND_WAIT_S + COMMAND_TIMEOUT_S + 3)
+        ready_s = 5.0
+        config = StationConfig(
+            n,
+            altitude=ALTITUDE_M,
+            slot_rate=rate,
+            wait_s=KIND_WAIT_S + ready_s + 3,
+            ready_timeout_s=ready_s,
+        )
         station = Station(hub, config, events)
         scenario = Scenario("line", n, 4000.0, (Step("line", Mode.CENTER),))
         (result,) = station.run(scenario)
@@ -256,7 +318,7 @@ def test_a_stock_autopilot_that_refuses_or_never_answers_is_left_out_and_the_res
     assert result.vehicles == 2 and result.report.reached
     assert station.left_out == {
         3: "arming refused (MAV_RESULT_DENIED)",
-        4: f"the setpoint mode not accepted within {COMMAND_TIMEOUT_S:g} s",
+        4: "not ready within 5 s: waiting for the setpoint mode",
     }
     assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_REFUSED)] == [3, 4]
 
@@ -267,7 +329,7 @@ def test_a_mixed_swarm_in_lockstep_flies_the_paper_scenario_without_collision(fl
     own = [VehicleConfig(k + 1, tuple(start[k]), seed=seed, lockstep=True) for k in (0, 2)]
     fleet(own + [plain(k + 1, start[k]) for k in (1, 3)], hub.port)
     scenario = dataclasses.replace(PAPER, vehicles=n)
-    config = StationConfig(n, lockstep=True, wait_s=30.0, seed=seed)
+    config = StationConfig(n, altitude=ALTITUDE_M, lockstep=True, wait_s=30.0, seed=seed)
     results = Station(hub, config).run(scenario)
     runs = simulate_scenario(start, scenario, SimParams(), seed)
     assert [r.report.name for r in results] == [run.report.name for run in runs]
@@ -291,11 +353,12 @@ def test_a_px4_that_falls_back_to_hold_is_asked_for_offboard_again_and_flies_on(
     start = random_start(n, 8)
     own = [VehicleConfig(k + 1, tuple(start[k]), slot_rate=rate) for k in (0, 1)]
     *_, px4 = fleet([*own, plain(3, start[2])], hub.port)
-    config = StationConfig(n, slot_rate=rate, wait_s=30.0)
+    config = StationConfig(n, altitude=ALTITUDE_M, slot_rate=rate, wait_s=30.0)
     scenario = Scenario("line", n, 4000.0, (Step("line", Mode.CENTER),))
     (result,) = Station(hub, config, HoldOnTakeOff(px4)).run(scenario)
     assert result.report.reached and result.report.collisions == 0
-    assert px4.mode == "OFFBOARD" and px4.commands["MAV_CMD_DO_SET_MODE"] >= 2
+    assert px4.commands["MAV_CMD_DO_SET_MODE"] >= 2  # OFFBOARD again after the hold
+    assert (px4.mode, px4.armed) == ("LAND", False)
 
 
 def stop_threads(threads: list[tuple[threading.Thread, Link]], running: threading.Event) -> None:
@@ -326,7 +389,7 @@ def test_with_signing_own_rule_followers_take_the_states_of_a_hosted_leader():
             link.on_frame = count
         try:
             scenario = Scenario("line", n, 4000.0, (Step("line", Mode.LEADER, leader=1),))
-            config = StationConfig(n, slot_rate=rate, wait_s=30.0)
+            config = StationConfig(n, altitude=ALTITUDE_M, slot_rate=rate, wait_s=30.0)
             (result,) = Station(hub, config).run(scenario)
         finally:
             stop_threads(threads, running)
@@ -373,7 +436,9 @@ def test_a_hosted_vehicle_lost_and_back_is_hosted_anew_and_admitted_again(fleet,
     running.set()
     threads = serve_threads([gone], hub.port, running)
     observer = LoseAndReturn(gone, running, hub.port)
-    config = StationConfig(n, slot_rate=rate, wait_s=30.0, lost_after_s=1.0, admit_after_s=1.0)
+    config = StationConfig(
+        n, altitude=ALTITUDE_M, slot_rate=rate, wait_s=30.0, lost_after_s=1.0, admit_after_s=1.0
+    )
     station = Station(hub, config, observer)
     try:
         steps = (

@@ -1,37 +1,57 @@
 """A plain autopilot: a simulated multicopter that behaves on MAVLink as a stock PX4 (default) or
-ArduPilot copter does, for tests and rehearsal with vehicles that do not run the follower rule.
+ArduPilot copter does, as measured of their SITL builds (docs/processes.md#real-autopilots), for
+tests and rehearsal with vehicles that do not run the follower rule.
 
 It knows common.xml only: FORMATION_* messages are ignored, as an autopilot ignores ids it does
 not know. It arms with COMPONENT_ARM_DISARM, changes mode with DO_SET_MODE (each answered with
 COMMAND_ACK), and in its setpoint mode (PX4's OFFBOARD, ArduPilot's GUIDED) flies straight
-toward the latest SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT at its speed limit. PX4's rules
-for that mode (https://docs.px4.io/main/en/flight_modes/offboard.html) hold: setpoints must
-already stream at more than 2 Hz when it is asked to switch, and without one for COM_OF_LOSS_T
-(1 s) it falls back to HOLD. ArduPilot's GUIDED takes a position target at any time and holds it.
-Planar, as our vehicles are: z is ignored, and arming puts it in the air at once. Pure, like
+toward the latest SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT at its speed limit, and to its
+altitude at the measured climb rate. PX4's rules for that mode
+(https://docs.px4.io/main/en/flight_modes/offboard.html) hold: setpoints must already stream at
+more than 2 Hz when it is asked to switch, and without one for COM_OF_LOSS_T (1 s) it falls back
+to HOLD. ArduPilot's GUIDED takes a position target at any time once it took off and holds it.
+
+As measured (`vehicle_sim.firmware`): arming is refused for a boot time (41.5 s ArduCopter,
+35 s PX4, `--boot-time`); ArduPilot takes off by NAV_TAKEOFF, PX4 by an OFFBOARD setpoint above
+the ground; both disarm 10 s after arming without a take-off, land by NAV_LAND (or LAND mode)
+at 0.5 m/s and disarm at touch-down; ArduPilot streams only what it is asked for
+(SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM), PX4 its telemetry unasked. Planar otherwise, as
+our vehicles are: an altitude above home, no attitude dynamics. Pure, like
 `vehicle_sim.vehicle.Vehicle`: time is passed in; `vehicle_sim.process.serve` runs it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from protocol.errors import InputError
 from protocol.geodetic import DEGREES_E7, to_local
-from protocol.mavlink import TYPE_MASK_POSITION_YAW, MAVLinkMessage, dialect
+from protocol.mavlink import HEARTBEAT_PERIOD_S, TYPE_MASK_POSITION_YAW, MAVLinkMessage, dialect
 from protocol.messages import statustext
 from vehicle_sim.common import (
     ACCEPTED,
-    TELEMETRY_IDS,
+    MAX_TELEMETRY_INTERVAL_US,
+    MESSAGE_IDS,
+    MIN_TELEMETRY_INTERVAL_US,
+    UNSUPPORTED,
     CommonConfig,
     CommonVehicle,
     Reply,
 )
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
+from vehicle_sim.firmware import (
+    BODY_FRAMES,
+    GROUND_DISARM_S,
+    LAND_SPEED,
+    OFFSET_FRAMES,
+    PX4,
+    Firmware,
+    arming_failures,
+)
 from vehicle_sim.setpoints import SETPOINT_MASKS, setpoint_problem, target_echo
 
 MAX_SPEED = 12.0
@@ -41,73 +61,61 @@ STREAM_RATE_HZ = 2.0
 CONTROL_RATE_HZ = 20.0
 """How often it moves (its position controller's rate; the path is the same at any rate)."""
 GLOBAL_FRAMES = (dialect.MAV_FRAME_GLOBAL_INT, dialect.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+"""The frames of SET_POSITION_TARGET_GLOBAL_INT both fly: altitude above sea level or home."""
+ON_GROUND = dialect.MAV_LANDED_STATE_ON_GROUND
+TAKING_OFF = dialect.MAV_LANDED_STATE_TAKEOFF
+IN_AIR = dialect.MAV_LANDED_STATE_IN_AIR
+LANDING = dialect.MAV_LANDED_STATE_LANDING
+STREAMABLE_IDS = (
+    dialect.MAVLINK_MSG_ID_SYS_STATUS,
+    dialect.MAVLINK_MSG_ID_GPS_RAW_INT,
+    dialect.MAVLINK_MSG_ID_ATTITUDE,
+    dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    dialect.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    dialect.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    dialect.MAVLINK_MSG_ID_HOME_POSITION,
+    dialect.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+)
+"""What SET_MESSAGE_INTERVAL can stream at a rate of its own."""
+DATA_STREAMS = {
+    dialect.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        dialect.MAVLINK_MSG_ID_SYS_STATUS,
+        dialect.MAVLINK_MSG_ID_GPS_RAW_INT,
+        dialect.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
+    dialect.MAV_DATA_STREAM_POSITION: (
+        dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        dialect.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    ),
+    dialect.MAV_DATA_STREAM_EXTRA1: (dialect.MAVLINK_MSG_ID_ATTITUDE,),
+}
+"""REQUEST_DATA_STREAM's groups, as ArduPilot streams them (MAV_DATA_STREAM_ALL: all)."""
+SENSORS = (
+    dialect.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | dialect.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | dialect.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | dialect.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | dialect.MAV_SYS_STATUS_SENSOR_GPS
+    | dialect.MAV_SYS_STATUS_AHRS
+)
+"""SYS_STATUS's sensors; GPS and AHRS are healthy once its boot time is over."""
+BATTERY_MV = 12_600
+"""SYS_STATUS.voltage_battery: a full 3S battery (current and remaining: -1, not measured)."""
 
 Echo = Callable[[MAVLinkMessage, int], MAVLinkMessage]
 """The POSITION_TARGET_* of a setpoint now in force, at a time since boot (ms)."""
 
 
-def _px4_mode(main: int, sub: int) -> int:
-    """PX4's custom_mode: main mode in bits 16-23, sub mode in bits 24-31 (px4_custom_mode.h)."""
-    return (main << 16) | (sub << 24)
-
-
-def _ardupilot_mode(main: int, sub: int) -> int:
-    """ArduPilot's custom_mode: the mode number (param2 of DO_SET_MODE) alone."""
-    return main
-
-
-@dataclass(frozen=True)
-class Firmware:
-    """How one autopilot speaks on MAVLink. modes: custom_mode -> name of the modes simulated;
-    setpoint_mode: the one it flies setpoints in; boot_mode: the one it starts in (and PX4 falls
-    back to without setpoints); streamed: setpoints must stream before and during setpoint_mode;
-    rejected: the COMMAND_ACK result of a mode change it refuses; mode_word: custom_mode from
-    DO_SET_MODE's param2 and param3."""
-
-    name: str
-    autopilot: int
-    modes: Mapping[int, str]
-    setpoint_mode: int
-    boot_mode: int
-    streamed: bool
-    rejected: int
-    mode_word: Callable[[int, int], int]
-
-
-PX4_HOLD = _px4_mode(4, 3)
-"""AUTO (4), sub mode LOITER (3): QGroundControl's and MAVSDK's Hold."""
-PX4_OFFBOARD = _px4_mode(6, 0)
-PX4 = Firmware(
-    name="px4",
-    autopilot=dialect.MAV_AUTOPILOT_PX4,
-    modes={_px4_mode(3, 0): "POSCTL", PX4_HOLD: "HOLD", PX4_OFFBOARD: "OFFBOARD"},
-    setpoint_mode=PX4_OFFBOARD,
-    boot_mode=PX4_HOLD,
-    streamed=True,
-    rejected=dialect.MAV_RESULT_TEMPORARILY_REJECTED,
-    mode_word=_px4_mode,
-)
-ARDUPILOT = Firmware(
-    name="ardupilot",
-    autopilot=dialect.MAV_AUTOPILOT_ARDUPILOTMEGA,
-    modes={0: "STABILIZE", 4: "GUIDED", 5: "LOITER", 17: "BRAKE"},
-    setpoint_mode=4,
-    boot_mode=0,
-    streamed=False,
-    rejected=dialect.MAV_RESULT_FAILED,
-    mode_word=_ardupilot_mode,
-)
-FIRMWARES = {firmware.name: firmware for firmware in (PX4, ARDUPILOT)}
-
-
 @dataclass(frozen=True)
 class PlainConfig(CommonConfig):
     """As CommonConfig; firmware: which autopilot it behaves as; max_speed: m/s toward a
-    setpoint; setpoint_timeout_s: PX4's COM_OF_LOSS_T, no setpoint this long in OFFBOARD: HOLD."""
+    setpoint; setpoint_timeout_s: PX4's COM_OF_LOSS_T, no setpoint this long in OFFBOARD: HOLD;
+    boot_s: how long after start it refuses arming (None: the firmware's measured boot_s)."""
 
     firmware: Firmware = PX4
     max_speed: float = MAX_SPEED
     setpoint_timeout_s: float = SETPOINT_TIMEOUT_S
+    boot_s: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -118,13 +126,43 @@ class PlainConfig(CommonConfig):
                 f"--setpoint-timeout must be a finite number of seconds > 0, got "
                 f"{self.setpoint_timeout_s}"
             )
+        if self.boot_s is not None and not (math.isfinite(self.boot_s) and self.boot_s >= 0):
+            raise InputError(
+                f"--boot-time must be a finite number of seconds >= 0, got {self.boot_s}"
+            )
+
+    @property
+    def boot_time_s(self) -> float:
+        """How long after start it refuses arming: boot_s, else the firmware's measured one."""
+        return self.firmware.boot_s if self.boot_s is None else self.boot_s
+
+
+def local_target(
+    msg: MAVLinkMessage, position: np.ndarray, altitude: float, heading: float
+) -> tuple[np.ndarray, float]:
+    """Where a SET_POSITION_TARGET_LOCAL_NED sends it: local (x, y) and metres above home; in
+    ArduCopter's offset frames from where it is, body frames turned by its heading."""
+    offset = np.array([msg.x, msg.y], dtype=float)
+    if msg.coordinate_frame in BODY_FRAMES:
+        cos, sin = math.cos(heading), math.sin(heading)
+        offset = np.array([cos * offset[0] - sin * offset[1], sin * offset[0] + cos * offset[1]])
+    if msg.coordinate_frame in OFFSET_FRAMES:
+        return position + offset, altitude - msg.z
+    return offset, -msg.z
+
+
+def toward(value: float, target: float, step: float) -> float:
+    """value moved toward target by at most step."""
+    return target if abs(target - value) <= step else value + math.copysign(step, target - value)
 
 
 @dataclass
 class Setpoint:
-    """The latest setpoint: where (local x, y), the yaw it asks (None: keep), when it came."""
+    """The latest setpoint: where (local x, y), how high (m above home), the yaw it asks (None:
+    keep), when it came."""
 
     target: np.ndarray
+    altitude: float
     yaw: float | None
     time_s: float
     flown: bool = False
@@ -132,11 +170,11 @@ class Setpoint:
 
 
 class PlainVehicle(CommonVehicle):
-    """A stock autopilot's vehicle: mode, arming and setpoints, flown straight at max_speed."""
+    """A stock autopilot's vehicle: boot, mode, arming, take-off, setpoints flown straight at
+    max_speed and their altitude at the climb rate, landing."""
 
     config: PlainConfig
     step_period = 1.0 / CONTROL_RATE_HZ
-    telemetry_ids = (*TELEMETRY_IDS, dialect.MAVLINK_MSG_ID_ATTITUDE)
 
     def __init__(self, config: PlainConfig, now: float) -> None:
         super().__init__(config, now)
@@ -147,13 +185,27 @@ class PlainVehicle(CommonVehicle):
         self.setpoint: Setpoint | None = None
         self.failsafe_active = False
         """It fell back to its boot mode without setpoints; cleared by the next mode change."""
+        self.flight = ON_GROUND
+        """Its MAV_LANDED_STATE: ON_GROUND, TAKEOFF, IN_AIR or LANDING."""
+        self.target_altitude = 0.0
+        self._ground_since = now
+        """Armed on the ground since (arming or touch-down): it disarms GROUND_DISARM_S later."""
         self._stepped_s = now
+        self.streams: dict[int, float] = {}
+        """What it streams at the telemetry timer, by message id: the period (s)."""
+        self._stream_due: dict[int, float] = {}
+        for msgid in self.firmware.telemetry_group:
+            self._set_stream(msgid, 1.0 / config.telemetry_rate, now)
+        self.telemetry_period = min(self.streams.values(), default=None)  # ArduPilot's: none
         self._handlers |= {
             "SET_POSITION_TARGET_LOCAL_NED": self._on_local_setpoint,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_global_setpoint,
         }
         self._commands[dialect.MAV_CMD_DO_SET_MODE] = self._set_mode
+        self._commands[dialect.MAV_CMD_NAV_TAKEOFF] = self._takeoff
+        self._commands[dialect.MAV_CMD_NAV_LAND] = self._land
         self._requestable[dialect.MAVLINK_MSG_ID_ATTITUDE] = self.attitude
+        self._requestable[dialect.MAVLINK_MSG_ID_SYS_STATUS] = self.sys_status
 
     @property
     def mode(self) -> str:
@@ -163,15 +215,44 @@ class PlainVehicle(CommonVehicle):
     def in_setpoint_mode(self) -> bool:
         return self.custom_mode == self.firmware.setpoint_mode
 
+    @property
+    def airborne(self) -> bool:
+        """Taken off (or taking off, or landing): not on the ground."""
+        return self.flight != ON_GROUND
+
+    def _since_start(self, now: float) -> float:
+        return now - self._boot_s
+
+    def _booted(self, now: float) -> bool:
+        return self._since_start(now) >= self.config.boot_time_s
+
+    def _located(self, now: float) -> bool:
+        """Its global position is known: located_s after start, scaled to its boot time."""
+        scale = self.config.boot_time_s / self.firmware.boot_s
+        return self._since_start(now) >= self.firmware.located_s * scale
+
+    def _told(self, text: str) -> Reply:
+        """ArduPilot's arming STATUSTEXTs ("Arming motors", "Disarming motors"); PX4 tells none."""
+        return [statustext(text, dialect.MAV_SEVERITY_INFO)] if self.firmware.tells_arming else []
+
     # -- setpoints ----------------------------------------------------------------------------
 
     def _on_local_setpoint(self, msg: MAVLinkMessage, now: float) -> Reply:
         if not self._for_me(msg):
             return []
-        problem = setpoint_problem(msg, self.config.arena)
+        frame = msg.coordinate_frame
+        if self.firmware.holds and frame not in self.firmware.local_frames:
+            return self._hold(now)  # (measured: ArduCopter drops it, and stops and holds)
+        if frame == dialect.MAV_FRAME_LOCAL_NED or frame not in self.firmware.local_frames:
+            problem = setpoint_problem(msg, self.config.arena)
+        else:
+            problem = _motion_problem(msg)
         if problem is not None:
             return self._refuse("setpoint", problem)
-        return self._take(msg, np.array([msg.x, msg.y]), now, target_echo)
+        target, altitude = local_target(msg, self.position, self.altitude, self.heading)
+        if not self.config.arena.contains(float(target[0]), float(target[1])):
+            return self._refuse("setpoint", f"({target[0]:.1f}, {target[1]:.1f}) outside the arena")
+        return self._take(msg, target, altitude, now, target_echo)
 
     def _on_global_setpoint(self, msg: MAVLinkMessage, now: float) -> Reply:
         if not self._for_me(msg):
@@ -183,14 +264,32 @@ class PlainVehicle(CommonVehicle):
         north, east, _ = to_local(self.config.origin, latitude, longitude)
         if not self.config.arena.contains(float(north), float(east)):
             return self._refuse("setpoint", f"({north:.1f}, {east:.1f}) outside the arena")
-        return self._take(msg, np.array([north, east], dtype=float), now, _global_echo)
+        altitude = msg.alt  # GLOBAL_RELATIVE_ALT_INT: above home, which is on the ground
+        if msg.coordinate_frame == dialect.MAV_FRAME_GLOBAL_INT:
+            altitude -= self.config.origin.altitude  # above mean sea level
+        target = np.array([north, east], dtype=float)
+        return self._take(msg, target, float(altitude), now, _global_echo)
 
-    def _take(self, msg: MAVLinkMessage, target: np.ndarray, now: float, echo: Echo) -> Reply:
+    def _take(
+        self, msg: MAVLinkMessage, target: np.ndarray, altitude: float, now: float, echo: Echo
+    ) -> Reply:
         """A setpoint it can fly: flown in the setpoint mode (and echoed, as the target now in
-        force), else only kept as the stream PX4 wants before switching to OFFBOARD."""
+        force), else only kept as the stream PX4 wants before switching to OFFBOARD. ArduPilot
+        drops it silently outside GUIDED and on the ground (measured)."""
+        if self.firmware.takeoff_command and not (self.in_setpoint_mode and self.airborne):
+            return []
         yaw = msg.yaw if msg.type_mask == TYPE_MASK_POSITION_YAW else None
-        self.setpoint = Setpoint(target, yaw, now, flown=self.in_setpoint_mode)
+        self.setpoint = Setpoint(target, altitude, yaw, now, flown=self.in_setpoint_mode)
         return [echo(msg, self._boot_ms(now))] if self.in_setpoint_mode else []
+
+    def _hold(self, now: float) -> Reply:
+        """A target in a frame it does not take: dropped, and in the air in GUIDED it stops and
+        holds where it is."""
+        self.refused["setpoint"] += 1
+        if self.in_setpoint_mode and self.airborne:
+            here = self.position.copy()
+            self.setpoint = Setpoint(here, self.altitude, None, now, flown=True)
+        return []
 
     def _streaming(self, now: float) -> bool:
         """Setpoints come faster than STREAM_RATE_HZ."""
@@ -214,27 +313,176 @@ class PlainVehicle(CommonVehicle):
         unstreamed = self.firmware.streamed and not self._streaming(now)
         if word == self.firmware.setpoint_mode and unstreamed:
             return self._deny("no setpoint stream for offboard", rejected)
-        if word != self.custom_mode and self.setpoint is not None:
-            self.setpoint.flown = False  # a new mode flies the next setpoint, not an old one
-        self.custom_mode, self.failsafe_active = word, False
+        self._enter(word)
         return ACCEPTED, []
 
+    def _enter(self, word: int) -> None:
+        """Switch to mode `word`: a new mode flies the next setpoint, not an old one, and holds
+        its altitude until then; LAND lands it if it is in the air, another ends a landing."""
+        if word != self.custom_mode and self.setpoint is not None:
+            self.setpoint.flown = False
+        self.custom_mode, self.failsafe_active = word, False
+        self.target_altitude = self.altitude
+        if word == self.firmware.land_mode and self.airborne:
+            self.flight = LANDING
+        elif self.flight == LANDING:
+            self.flight = IN_AIR
+
     def _arm(self, arm: bool, now: float) -> tuple[int, Reply]:
-        """Arming sets home where it is (as PX4 and ArduPilot do)."""
+        """Arming: refused until its boot time is over (ArduPilot FAILED with its "Arm: "
+        STATUSTEXTs, PX4 TEMPORARILY_REJECTED without); it sets home where it is (as PX4 and
+        ArduPilot do). Disarming in the air drops it to the ground."""
         if arm and not self.armed:
+            failures = arming_failures(self.firmware, self.config.boot_time_s, now - self._boot_s)
+            if failures is not None:
+                self.refused["arming"] += 1
+                critical = dialect.MAV_SEVERITY_CRITICAL
+                return self.firmware.rejected, [statustext(text, critical) for text in failures]
             self.home_position = self.position.copy()
-        return super()._arm(arm, now)
+            self.armed, self._ground_since = True, now
+            return ACCEPTED, self._told("Arming motors")
+        if not arm and self.armed:
+            return ACCEPTED, self._disarm()
+        return ACCEPTED, []
+
+    def _disarm(self) -> Reply:
+        """Disarm, on the ground (where an autopilot disarms; in the air it would fall)."""
+        self.armed, self.flight = False, ON_GROUND
+        self.altitude = self.target_altitude = self.vertical_speed = 0.0
+        self.velocity = np.zeros(2)
+        return self._told("Disarming motors")
+
+    def _takeoff(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """NAV_TAKEOFF (ArduPilot): param7 m above home, armed in GUIDED on the ground, else
+        FAILED; it climbs where it is (measured: ArduCopter took off to 9.5 m in 8.3 s)."""
+        if not self.firmware.takeoff_command:
+            return UNSUPPORTED, []
+        failed = dialect.MAV_RESULT_FAILED
+        if not (self.armed and self.in_setpoint_mode and not self.airborne):
+            return self._deny("take-off: not armed in GUIDED on the ground", failed)
+        altitude = msg.param7
+        if not (math.isfinite(altitude) and altitude > 0):
+            return self._deny(f"take-off altitude {altitude:g}", failed)
+        self.flight = TAKING_OFF
+        self.setpoint = Setpoint(self.position.copy(), altitude, None, now, flown=True)
+        return ACCEPTED, []
+
+    def _land(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """NAV_LAND (both): LAND mode, it descends where it is and disarms at touch-down."""
+        self._enter(self.firmware.land_mode)
+        return ACCEPTED, []
+
+    def _set_stream(self, msgid: int, period: float | None, now: float) -> None:
+        """Stream msgid every period seconds (None: stop); one of its telemetry group sets the
+        whole group (PX4: one interval for its position telemetry)."""
+        group = self.firmware.telemetry_group
+        for each in group if msgid in group else (msgid,):
+            if period is None:
+                self.streams.pop(each, None)
+            else:
+                self.streams[each] = period
+                self._stream_due[each] = now
+        self.telemetry_period = min(self.streams.values(), default=None)
+
+    def _set_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """SET_MESSAGE_INTERVAL: param1 the message id, param2 microseconds, -1 stop, 0 the
+        telemetry rate (measured: ArduCopter streams each message asked for so)."""
+        if not (math.isfinite(msg.param1) and math.isfinite(msg.param2)):
+            return self._deny("interval not finite")
+        msgid, interval_us = int(msg.param1), msg.param2
+        if msgid not in STREAMABLE_IDS:
+            return UNSUPPORTED, []
+        if interval_us == -1:
+            period = None
+        elif interval_us == 0:
+            period = 1.0 / self.config.telemetry_rate
+        elif MIN_TELEMETRY_INTERVAL_US <= interval_us <= MAX_TELEMETRY_INTERVAL_US:
+            period = interval_us / 1e6
+        else:
+            return self._deny(f"interval {interval_us} us")
+        self._set_stream(msgid, period, now)
+        return ACCEPTED, []
+
+    def _get_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """MESSAGE_INTERVAL: -1 not streamed, 0 not available, else the interval in
+        microseconds."""
+        if not math.isfinite(msg.param1):
+            return self._deny("message id not finite")
+        msgid = int(msg.param1)
+        if msgid not in MESSAGE_IDS:
+            return self._deny(f"message id {msgid}")
+        if msgid in self.streams:
+            interval = round(self.streams[msgid] * 1e6)
+        elif msgid in self.firmware.beat_ids:
+            interval = round(HEARTBEAT_PERIOD_S * 1e6)
+        else:
+            interval = -1 if msgid in STREAMABLE_IDS else 0
+        return ACCEPTED, [dialect.MAVLink_message_interval_message(msgid, interval)]
+
+    def _on_data_stream(self, msg: MAVLinkMessage, now: float) -> Reply:
+        """REQUEST_DATA_STREAM (MAVProxy's stream rates): ArduPilot starts (at req_message_rate)
+        or stops (start_stop 0 or rate 0) a group of messages, as it groups them; PX4 sets its
+        position telemetry's rate, as before."""
+        if not self._for_me(msg):
+            return []
+        stream, rate = msg.req_stream_id, msg.req_message_rate
+        if self.firmware.telemetry_group:
+            position = (dialect.MAV_DATA_STREAM_ALL, dialect.MAV_DATA_STREAM_POSITION)
+            if stream in position and (not msg.start_stop or rate > 0):
+                period = 1.0 / rate if msg.start_stop else None
+                self._set_stream(self.firmware.telemetry_group[0], period, now)
+            return []
+        if stream == dialect.MAV_DATA_STREAM_ALL:
+            msgids = [m for group in DATA_STREAMS.values() for m in group]
+        else:
+            msgids = list(DATA_STREAMS.get(stream, ()))
+        period = 1.0 / rate if msg.start_stop and rate > 0 else None
+        for msgid in msgids:
+            self._set_stream(msgid, period, now)
+        return []
 
     # -- flying -------------------------------------------------------------------------------
 
     def step(self, now: float) -> Reply:
-        """Fly toward the setpoint at max_speed since the last step."""
+        """Fly for the time since the last step: take off, toward the setpoint at max_speed and
+        to its altitude at the climb rate, or land at LAND_SPEED; disarm at touch-down in LAND
+        or GROUND_DISARM_S after arming without a take-off."""
         dt, self._stepped_s = now - self._stepped_s, now
-        setpoint = self.setpoint
-        flying = self.armed and self.in_setpoint_mode and setpoint is not None and setpoint.flown
-        if not flying or dt <= 0:
-            self.velocity = np.zeros(2)
+        self.velocity, self.vertical_speed = np.zeros(2), 0.0
+        if not self.armed:
             return []
+        landing = self.custom_mode == self.firmware.land_mode
+        if not self.airborne:
+            if landing or now - self._ground_since >= GROUND_DISARM_S:
+                return self._disarm()  # (measured: both disarm 10 s after arming on the ground)
+            if not self._takes_off():
+                return []
+            self.flight = TAKING_OFF
+        if dt <= 0:
+            return []
+        if landing:
+            self.flight = LANDING
+            return self._climb(0.0, LAND_SPEED, dt, now)
+        setpoint = self.setpoint
+        if self.in_setpoint_mode and setpoint is not None and setpoint.flown:
+            self._fly_to(setpoint, dt)
+            self.target_altitude = max(setpoint.altitude, 0.0)
+        return self._climb(self.target_altitude, self.firmware.climb_rate, dt, now)
+
+    def _takes_off(self) -> bool:
+        """PX4 takes off by itself for an OFFBOARD setpoint above the ground (measured: z = -10
+        took it to 9.8 m in about 5 s)."""
+        setpoint = self.setpoint
+        return (
+            not self.firmware.takeoff_command
+            and self.in_setpoint_mode
+            and setpoint is not None
+            and setpoint.flown
+            and setpoint.altitude > 0
+        )
+
+    def _fly_to(self, setpoint: Setpoint, dt: float) -> None:
+        """Straight toward the setpoint's (x, y) at max_speed for dt; its yaw, if it asks one."""
         offset = setpoint.target - self.position
         distance = float(np.hypot(*offset))
         reach = self.config.max_speed * dt
@@ -243,6 +491,19 @@ class PlainVehicle(CommonVehicle):
         self.velocity = move / dt
         if setpoint.yaw is not None:
             self.heading = setpoint.yaw
+
+    def _climb(self, target: float, rate: float, dt: float, now: float) -> Reply:
+        """Toward altitude target at rate for dt: a take-off is over at its altitude; at the
+        ground it lands (and in LAND disarms)."""
+        altitude = toward(self.altitude, target, rate * dt)
+        self.vertical_speed, self.altitude = (altitude - self.altitude) / dt, altitude
+        if self.flight == TAKING_OFF and altitude >= target:
+            self.flight = IN_AIR
+        if altitude > 0 or self.flight == TAKING_OFF:
+            return []
+        if self.flight == LANDING:
+            return self._disarm()  # (measured: both disarm at touch-down)
+        self.flight, self._ground_since = ON_GROUND, now
         return []
 
     def watchdog(self, now: float) -> Reply:
@@ -251,11 +512,48 @@ class PlainVehicle(CommonVehicle):
             return []
         if now - self.setpoint.time_s <= self.config.setpoint_timeout_s:
             return []
-        self.custom_mode, self.failsafe_active = self.firmware.boot_mode, True
+        self._enter(self.firmware.boot_mode)
+        self.failsafe_active = True
         timeout = self.config.setpoint_timeout_s
         return [statustext(f"failsafe: no offboard setpoint for {timeout:.1f} s, holding")]
 
     # -- messages it sends --------------------------------------------------------------------
+
+    def beat_messages(self, now: float) -> Reply:
+        """Once a second: HEARTBEAT, and for PX4 EXTENDED_SYS_STATE, GPS_RAW_INT, HOME_POSITION
+        and SYS_STATUS (measured: ArduCopter sends nothing but HEARTBEAT until asked); not
+        those streamed at a rate of their own."""
+        beat = [m for m in self.firmware.beat_ids if m not in self.streams]
+        return [self._requestable[msgid](now) for msgid in beat]
+
+    def telemetry_messages(self, now: float) -> Reply:
+        """At the telemetry timer: the streams due (PX4's position telemetry unasked, no
+        GLOBAL_POSITION_INT until its position estimate: measured 35 s)."""
+        due = self._due(now)
+        if not (self.firmware.zeros_until_located or self._located(now)):
+            due = [msgid for msgid in due if msgid != dialect.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
+        return [self._requestable[msgid](now) for msgid in due]
+
+    def _due(self, now: float) -> list[int]:
+        """The streams due at now (within half the shortest period: the timer ticks at it)."""
+        slack = 0.5 * (self.telemetry_period or 0.0)
+        due = [m for m in self.streams if now >= self._stream_due[m] - slack]
+        for msgid in due:
+            self._stream_due[msgid] += self.streams[msgid]
+            if self._stream_due[msgid] < now:
+                self._stream_due[msgid] = now + self.streams[msgid]
+        return due
+
+    def landed_state(self) -> int:
+        return self.flight
+
+    def global_position(self, now: float) -> MAVLinkMessage:
+        """GLOBAL_POSITION_INT; ArduPilot's reads lat 0, lon 0 until its EKF origin is set
+        (measured: 20 s of its 41.5)."""
+        msg = super().global_position(now)
+        if self.firmware.zeros_until_located and not self._located(now):
+            msg.lat = msg.lon = 0
+        return msg
 
     def _system_status(self) -> int:
         if self.failsafe_active and self.armed:
@@ -268,8 +566,29 @@ class PlainVehicle(CommonVehicle):
             self._boot_ms(now), 0.0, 0.0, self.heading, 0.0, 0.0, 0.0
         )
 
+    def sys_status(self, now: float) -> MAVLinkMessage:
+        """SYS_STATUS: its sensors, GPS and AHRS healthy once booted; a full battery."""
+        gps_ahrs = dialect.MAV_SYS_STATUS_SENSOR_GPS | dialect.MAV_SYS_STATUS_AHRS
+        health = SENSORS if self._booted(now) else SENSORS & ~gps_ahrs
+        return dialect.MAVLink_sys_status_message(
+            SENSORS, SENSORS, health, 0, BATTERY_MV, -1, -1, 0, 0, 0, 0, 0, 0
+        )
+
     def report(self) -> dict:
-        return super().report() | {"autopilot": self.firmware.name, "mode": self.mode}
+        return super().report() | {
+            "autopilot": self.firmware.name,
+            "mode": self.mode,
+            "altitude": self.altitude,
+        }
+
+
+def _motion_problem(msg: MAVLinkMessage) -> str | None:
+    """Why a SET_POSITION_TARGET_LOCAL_NED in a frame it takes cannot be flown (None: it can)."""
+    if msg.type_mask not in SETPOINT_MASKS:
+        return f"type_mask {msg.type_mask}, only 3576 or 2552"
+    if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z, msg.yaw)):
+        return "not a finite position"
+    return None
 
 
 def _global_problem(msg: MAVLinkMessage) -> str | None:

@@ -11,9 +11,10 @@ import argparse
 
 from protocol.errors import InputError, LinkError
 from protocol.mavlink import is_vehicle_sysid
-from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED, PlainConfig
+from vehicle_sim.autopilot import MAX_SPEED, PlainConfig
 from vehicle_sim.common import CommonConfig
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
+from vehicle_sim.firmware import FIRMWARES
 from vehicle_sim.options import (
     add_failsafe_options,
     add_network_option,
@@ -91,6 +92,7 @@ def plain_config(args: argparse.Namespace, sysid: int, start) -> PlainConfig:
         setpoint_timeout_s=(
             SETPOINT_TIMEOUT_S if args.setpoint_timeout is None else args.setpoint_timeout
         ),  # a stock autopilot's is its own, whatever the swarm
+        boot_s=args.boot_time,  # None: the firmware's measured boot time
     )
 
 
@@ -99,6 +101,8 @@ def kind_config(args: argparse.Namespace, sysid: int, start) -> CommonConfig:
     plain vehicle's options without --plain)."""
     if not args.plain and (args.autopilot, args.max_speed) != (None, None):
         raise InputError("--autopilot and --max-speed are a plain vehicle's (--plain)")
+    if not args.plain and args.boot_time is not None:
+        raise InputError("--boot-time is a plain vehicle's (--plain)")
     return (plain_config if args.plain else vehicle_config)(args, sysid, start)
 
 

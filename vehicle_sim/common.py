@@ -96,7 +96,8 @@ def check_rate(name: str, value: float) -> None:
 
 class CommonVehicle:
     """A vehicle's side of the common message set. A subclass flies it: it moves `position`
-    (and sets `velocity`, m/s, and `heading`, radians from north or None), adds its messages to
+    (and sets `velocity`, m/s, and `heading`, radians from north or None; a plain autopilot also
+    `altitude`, m above home, and `vertical_speed`, m/s up), adds its messages to
     `_handlers` and its commands to `_commands`, and may override `_arm`, `_system_status`,
     `step` (called every `step_period` seconds) and `watchdog` (every turn of the loop)."""
 
@@ -111,6 +112,9 @@ class CommonVehicle:
         self.position = np.array(config.start, dtype=float)
         self.velocity = np.zeros(2)
         self.heading: float | None = None
+        self.altitude = 0.0
+        """Metres above home (0 on the ground: our own vehicles are planar)."""
+        self.vertical_speed = 0.0
         self.home_position = self.position.copy()
         self.armed = False
         self.custom_mode = 0
@@ -287,34 +291,39 @@ class CommonVehicle:
     def _system_status(self) -> int:
         return dialect.MAV_STATE_ACTIVE if self.armed else dialect.MAV_STATE_STANDBY
 
-    def extended_state(self) -> MAVLinkMessage:
-        """EXTENDED_SYS_STATE: in the air while armed, on the ground when not (planar: no
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE: in the air while armed, on the ground when not (planar: no
         take-off or landing in between)."""
-        landed = (
-            dialect.MAV_LANDED_STATE_IN_AIR if self.armed else dialect.MAV_LANDED_STATE_ON_GROUND
+        return dialect.MAV_LANDED_STATE_IN_AIR if self.armed else dialect.MAV_LANDED_STATE_ON_GROUND
+
+    def extended_state(self) -> MAVLinkMessage:
+        """EXTENDED_SYS_STATE: its landed_state."""
+        return dialect.MAVLink_extended_sys_state_message(
+            dialect.MAV_VTOL_STATE_UNDEFINED, self.landed_state()
         )
-        return dialect.MAVLink_extended_sys_state_message(dialect.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def telemetry(self, now: float) -> MAVLinkMessage:
-        """LOCAL_POSITION_NED: position and velocity (planar: z = 0)."""
+        """LOCAL_POSITION_NED: position and velocity, z = -altitude (0 for our planar ones)."""
         x, y = self.position
         vx, vy = self.velocity
-        return dialect.MAVLink_local_position_ned_message(
-            self._boot_ms(now), x, y, 0.0, vx, vy, 0.0
-        )
+        z, vz = 0.0 - self.altitude, 0.0 - self.vertical_speed  # 0.0 - 0.0 is +0.0, as before
+        return dialect.MAVLink_local_position_ned_message(self._boot_ms(now), x, y, z, vx, vy, vz)
 
     def global_position(self, now: float) -> MAVLinkMessage:
-        """GLOBAL_POSITION_INT: the position around the origin, at the origin's altitude."""
-        latitude, longitude, altitude = self._geodetic(self.position)
+        """GLOBAL_POSITION_INT: the position around the origin, altitude above mean sea level
+        (the origin's plus its own) and relative_alt above home, both in millimetres."""
+        latitude, longitude, altitude = self._geodetic(self.position, self.altitude)
         vx, vy = (_int16(v * 100) for v in self.velocity)
+        vz = _int16(-self.vertical_speed * 100)  # cm/s, positive down
         hdg = UNKNOWN_HEADING if self.heading is None else _centidegrees(self.heading)
+        relative = round(self.altitude * MM)
         return dialect.MAVLink_global_position_int_message(
-            self._boot_ms(now), latitude, longitude, altitude, 0, vx, vy, 0, hdg
+            self._boot_ms(now), latitude, longitude, altitude, relative, vx, vy, vz, hdg
         )
 
     def gps_raw(self, now: float) -> MAVLinkMessage:
         """GPS_RAW_INT: a 3D fix where it is, ground speed and course."""
-        latitude, longitude, altitude = self._geodetic(self.position)
+        latitude, longitude, altitude = self._geodetic(self.position, self.altitude)
         speed = float(np.hypot(*self.velocity))
         course = _centidegrees(math.atan2(self.velocity[1], self.velocity[0]))
         return dialect.MAVLink_gps_raw_int_message(
@@ -355,10 +364,11 @@ class CommonVehicle:
             latitude, longitude, altitude, self._boot_us(now)
         )
 
-    def _geodetic(self, local: np.ndarray) -> tuple[int, int, int]:
-        """MAVLink's integers for a local position: latitude and longitude in 1e-7 degrees,
-        altitude in millimetres above mean sea level."""
+    def _geodetic(self, local: np.ndarray, height: float = 0.0) -> tuple[int, int, int]:
+        """MAVLink's integers for a local position `height` metres above the origin: latitude
+        and longitude in 1e-7 degrees, altitude in millimetres above mean sea level."""
         latitude, longitude, altitude = to_geodetic(self.config.origin, local[0], local[1])
+        altitude = altitude + height
         return round(latitude * DEGREES_E7), round(longitude * DEGREES_E7), round(altitude * MM)
 
     def version(self) -> MAVLinkMessage:

@@ -24,9 +24,10 @@ from protocol.mavlink import (
 )
 from protocol.signing import key_from_hex
 from vehicle_sim import paper
-from vehicle_sim.autopilot import FIRMWARES, MAX_SPEED
+from vehicle_sim.autopilot import MAX_SPEED
 from vehicle_sim.common import BEAT_IDS, TELEMETRY_IDS
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S, FailsafeTimes
+from vehicle_sim.firmware import ARDUPILOT_BOOT_S, FIRMWARES, PX4_BOOT_S
 from vehicle_sim.params import RuleParams
 from vehicle_sim.setpoints import Arena
 
@@ -125,8 +126,8 @@ def add_network_option(parser: argparse.ArgumentParser) -> None:
 
 
 def add_plain_options(parser: argparse.ArgumentParser) -> None:
-    """--plain: a stock autopilot instead of the follower rule, and its --autopilot and
-    --max-speed."""
+    """--plain: a stock autopilot instead of the follower rule, and its --autopilot,
+    --max-speed and --boot-time."""
     group = parser.add_argument_group("plain autopilot")
     group.add_argument(
         "--plain",
@@ -138,7 +139,8 @@ def add_plain_options(parser: argparse.ArgumentParser) -> None:
 
 
 def add_autopilot_options(group: argparse._ActionsContainer, speed_default: str) -> None:
-    """--autopilot and --max-speed of plain vehicles (speed_default: the help's default)."""
+    """--autopilot, --max-speed and --boot-time of plain vehicles (speed_default: the help's
+    default)."""
     group.add_argument(
         "--autopilot",
         choices=sorted(FIRMWARES),
@@ -149,6 +151,13 @@ def add_autopilot_options(group: argparse._ActionsContainer, speed_default: str)
         type=float,
         metavar="M/S",
         help=f"a plain vehicle's speed toward its setpoint (default {speed_default})",
+    )
+    group.add_argument(
+        "--boot-time",
+        type=float,
+        metavar="S",
+        help="a plain vehicle refuses arming this long after start (default: as measured, "
+        f"{ARDUPILOT_BOOT_S:g} for ArduPilot, {PX4_BOOT_S:g} for PX4)",
     )
 
 

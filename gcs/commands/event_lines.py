@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 from typing import TextIO
 
 from gcs.station.observer import EventKind, NullObserver
 from protocol.mavlink import vehicle_name
+
+REPEAT_S = 10.0
+"""A vehicle's STATUSTEXT said again within this long is not printed again."""
 
 
 class EventLines(NullObserver):
@@ -27,13 +31,15 @@ class ProgressLines(NullObserver):
         self._stream = stream
         self._prefix = prefix
         self._found: set[int] = set()
+        self._said: dict[tuple[int, str], float] = {}
+        """When each vehicle's each STATUSTEXT was last printed."""
 
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
-        line = self._line(kind, data)
+        line = self._line(kind, data, time_s)
         if line:
             print(f"{self._prefix}: {line}", file=self._stream, flush=True)
 
-    def _line(self, kind: EventKind, data: dict) -> str | None:
+    def _line(self, kind: EventKind, data: dict, time_s: float) -> str | None:
         name = vehicle_name(data["vehicle"]) if "vehicle" in data else None
         if kind == EventKind.VEHICLE_FOUND:
             self._found.add(data["vehicle"])
@@ -48,7 +54,18 @@ class ProgressLines(NullObserver):
             return f"vehicle {name} is a stock {data['kind']} autopilot: hosting its rule"
         if kind == EventKind.VEHICLE_REFUSED:
             return f"vehicle {name} left out: {data['reason']}"
+        if kind == EventKind.VEHICLE_WAITING:
+            waits = f"waits for {data['waiting_for']}, {data['waited_s']:.0f} s"
+            return f"vehicle {name} ({data['kind']}) {waits}"
+        if kind == EventKind.LANDED:
+            down, up = len(data["landed"]), len(data["not_landed"])
+            late = f", {up} not landed" if up else ""
+            return f"{down} vehicle(s) landed and disarmed in {data['after_s']:.1f} s{late}"
         if kind == EventKind.VEHICLE_STATUS:
+            said = (data["vehicle"], data["text"])
+            if time_s - self._said.get(said, -math.inf) < REPEAT_S:
+                return None  # an autopilot repeats its refusals each time it is asked
+            self._said[said] = time_s
             return f"vehicle {name}: {data['text']}"
         if kind == EventKind.REPLANNED:
             changes = [

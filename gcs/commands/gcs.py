@@ -26,6 +26,11 @@ from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
+from gcs.station.pilots.handshake import (
+    FLIGHT_ALTITUDE_M,
+    MAX_FLIGHT_ALTITUDE_M,
+    READY_TIMEOUT_S,
+)
 from protocol.errors import InputError, LinkError
 from protocol.link import receive_buffer_for
 from protocol.mavlink import LOST_AFTER_S
@@ -80,6 +85,23 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
         help="a vehicle that joins or comes back flies after this long of steady frames "
         f"(default {ADMIT_AFTER_S:g})",
     )
+    parser.add_argument(
+        "--altitude",
+        type=float,
+        default=FLIGHT_ALTITUDE_M,
+        metavar="M",
+        help="stock autopilots take off to this height above their homes and fly there "
+        f"(default {FLIGHT_ALTITUDE_M:g})",
+    )
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=READY_TIMEOUT_S,
+        metavar="S",
+        help="a stock autopilot not flying this long after it was found is left out, as is one "
+        f"not landed this long after the run (default {READY_TIMEOUT_S:g}: real ones refuse to "
+        "arm for their first 35-42 s)",
+    )
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument(
         "--log",
@@ -101,6 +123,12 @@ def station_config(
         raise InputError(f"--lost-after must be > 0, got {args.lost_after}")
     if not (math.isfinite(args.admit_after) and args.admit_after >= 0):
         raise InputError(f"--admit-after must be >= 0, got {args.admit_after}")
+    if not (math.isfinite(args.altitude) and 0 < args.altitude <= MAX_FLIGHT_ALTITUDE_M):
+        raise InputError(
+            f"--altitude must be > 0 and at most {MAX_FLIGHT_ALTITUDE_M:g} m, got {args.altitude}"
+        )
+    if not (math.isfinite(args.ready_timeout) and args.ready_timeout > 0):
+        raise InputError(f"--ready-timeout must be > 0, got {args.ready_timeout}")
     if args.min_vehicles is not None and not 2 <= args.min_vehicles <= swarm.size:
         raise InputError(
             f"--min-vehicles must be between 2 and the {swarm.size} vehicles, "
@@ -118,6 +146,8 @@ def station_config(
         admit_after_s=args.admit_after,
         seed=swarm.seed,
         origin=swarm.origin,
+        altitude=args.altitude,
+        ready_timeout_s=args.ready_timeout,
     )
 
 

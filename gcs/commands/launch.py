@@ -1,9 +1,10 @@
 """`formation launch`: the ground station and N vehicle processes on 127.0.0.1, one scenario; K of
-the vehicles may be plain autopilots, whose rule the station hosts."""
+the vehicles may be plain autopilots, whose rule the station hosts, and some real SITL ones."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from gcs.commands.event_lines import ProgressLines
@@ -18,6 +19,7 @@ from gcs.commands.gcs import (
 )
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.live.options import live_observer
+from gcs.sitl import find_binaries, parse_sitl, sitl_slot_rate
 from gcs.station import StationError
 from protocol.errors import InputError, LinkError
 from vehicle_sim.options import (
@@ -55,6 +57,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "rule the station hosts (default 0)",
     )
     add_autopilot_options(plain, "U_max x slot rate, the speed the hosted rule needs")
+    sitl = parser.add_argument_group("real autopilots (SITL)")
+    sitl.add_argument(
+        "--sitl",
+        type=parse_sitl,
+        default=(),
+        metavar="KIND:K[,KIND:K]",
+        help="the last vehicles (after the plain ones) are real ArduCopter or PX4 SITL "
+        "instances, e.g. ardupilot:4,px4:2",
+    )
+    sitl.add_argument(
+        "--sitl-dir",
+        metavar="DIR",
+        help="where the SITL binaries are: DIR/ardupilot/arducopter, DIR/px4/px4 (default: "
+        "the paths in FORMATION_ARDUPILOT_SITL and FORMATION_PX4_SITL)",
+    )
     add_vehicle_options(parser)
     add_station_options(parser)
     return parser
@@ -63,8 +80,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     scenario = named_scenario(args.scenario, args.vehicles)
     swarm = SwarmOptions.parsed(args, scenario.vehicles)
+    if args.sitl and args.slot_rate is None:  # the rule must not outrun the real autopilots
+        kinds = [kind for kind, _ in args.sitl]
+        rate = sitl_slot_rate(kinds, swarm.rule.u_max, swarm.slot_rate)
+        swarm = dataclasses.replace(swarm, slot_rate=rate)
+    # A real autopilot may refuse to arm for its whole --ready-timeout, then climbs.
+    gather_s = GATHER_TIMEOUT_S + (args.ready_timeout if args.sitl else 0.0)
     config = LaunchConfig(
-        station=station_config(swarm, args, GATHER_TIMEOUT_S),
+        station=station_config(swarm, args, gather_s),
         seed=swarm.seed,
         telemetry_rate=telemetry_rate(args, swarm.size),
         signing_key=swarm.signing_key,
@@ -73,7 +96,10 @@ def run(args: argparse.Namespace) -> int:
         plain=args.plain,
         autopilot=args.autopilot,
         max_speed=args.max_speed,
+        boot_s=args.boot_time,
         networks=args.networks,
+        sitl=args.sitl,
+        sitl_binaries=find_binaries([kind for kind, _ in args.sitl], args.sitl_dir),
     )
     live = live_observer(args)
     recorder = open_recorder(args, swarm, "udpin:127.0.0.1 (launcher)")

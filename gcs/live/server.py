@@ -48,7 +48,7 @@ from gcs.recording.wire import (
 from protocol.address import SockAddr
 from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
-from protocol.mavlink import MAVLinkMessage, dialect, vehicle_id
+from protocol.mavlink import MAVLinkMessage, dialect, frame_header, vehicle_id
 
 Point = tuple[float, float]
 NAME = "formation-gcs"
@@ -90,7 +90,7 @@ class LiveView:
             context=self._context,
         )
         self._decoded: dict[tuple[int, int], foxglove.Channel | None] = {}
-        self._by_header: dict[bytes, foxglove.Channel | None] = {}
+        self._by_header: dict[tuple[int, int, int, int], foxglove.Channel | None] = {}
         """The same channels by the header bytes that name them (a faster key)."""
         for frame in frames:
             if not frame.dropped:
@@ -223,13 +223,14 @@ class LiveView:
     def _decoded_channel(self, data: bytes, network: int) -> foxglove.Channel | None:
         """The decoded channel of a frame's source system (in its network) and message type
         (None: an unknown type), made the first time."""
-        header = bytes((network,)) + data[5:10]  # network, system, component, message id
-        channel = self._by_header.get(header, _UNSEEN)
+        header = frame_header(data)
+        seen = (network, header.system_id, header.component_id, header.msgid)
+        channel = self._by_header.get(seen, _UNSEEN)
         if channel is _UNSEEN:
-            key = (vehicle_id(network, data[5]), int.from_bytes(data[7:10], "little"))
+            key = (vehicle_id(network, header.system_id), header.msgid)
             if key not in self._decoded:
                 self._decoded[key] = self._new_decoded_channel(*key)
-            channel = self._by_header[header] = self._decoded[key]
+            channel = self._by_header[seen] = self._decoded[key]
         return channel
 
     def _new_decoded_channel(self, system_id: int, msgid: int) -> foxglove.Channel | None:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from operator import itemgetter
 
 from gcs.recording.wire import DROPPED, TX
-from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.mavlink import MAVLinkMessage, dialect, frame_header, frame_source
 
 _encode = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
@@ -33,7 +33,7 @@ class Originals:
         """Whether to keep a frame, given its time, flags and bytes (as in a RawFrame)."""
         if flags & DROPPED:
             return False
-        source = data[5]  # MAVLink 2 header: the source system id
+        source = frame_source(data)
         if not flags & TX:
             self._heard.add(source)
             return True
@@ -53,20 +53,20 @@ class Decoder:
         self._layouts: dict[int, _Layout | None] = {}
 
     def json(self, data: bytes) -> tuple[type[MAVLinkMessage], bytes] | None:
-        """The message class and {"header": {...}, field: value, ...} of a MAVLink 2 frame, with
-        NaN and infinities as null; None if it cannot be decoded."""
-        msgid = data[7] | data[8] << 8 | data[9] << 16
-        layout = self._layouts.get(msgid, _UNKNOWN)
+        """The message class and {"header": {...}, field: value, ...} of a frame, with NaN and
+        infinities as null; None if it cannot be decoded."""
+        header = frame_header(data)
+        layout = self._layouts.get(header.msgid, _UNKNOWN)
         if layout is _UNKNOWN:
-            layout = self._layouts[msgid] = _layout(msgid)
+            layout = self._layouts[header.msgid] = _layout(header.msgid)
         if layout is None:
             return None
-        signed = data[2] & dialect.MAVLINK_IFLAG_SIGNED
+        source, component, sequence, _, payload, signed = header
         if layout.template is not None:
             unpacker = layout.cls.unpacker
-            payload = data[10 : 10 + data[1]].ljust(unpacker.size, b"\0")[: unpacker.size]
+            payload = payload.ljust(unpacker.size, b"\0")[: unpacker.size]
             values = layout.in_xml_order(unpacker.unpack(payload))
-            text = layout.template % (data[5], data[6], data[4], _BOOLEAN[signed], *values)
+            text = layout.template % (source, component, sequence, _BOOLEAN[signed], *values)
             if "nan" not in text and "inf" not in text:  # else a non-finite float: below
                 return layout.cls, text.encode()
         else:
@@ -75,8 +75,8 @@ class Decoder:
             except Exception:  # an accepted frame should decode; never stop recording for one
                 return None
             values = [getattr(msg, name) for name in layout.names]
-        header = {"system_id": data[5], "component_id": data[6], "sequence": data[4]}
-        document = {"header": header | {"signed": bool(signed)}}
+        fields = {"system_id": source, "component_id": component, "sequence": sequence}
+        document = {"header": fields | {"signed": signed}}
         document |= zip(layout.names, values, strict=True)
         try:
             return layout.cls, _encode(document).encode()

@@ -11,7 +11,7 @@ from gcs.evaluation.report import REPORT_NAMES
 from gcs.output.tables import format_table
 from gcs.recording.reader import Event, Recording
 from gcs.recording.wire import RawFrame, network_of_flags
-from protocol.mavlink import dialect, is_vehicle_sysid, vehicle_id, vehicle_name
+from protocol.mavlink import dialect, frame_source, is_vehicle_sysid, vehicle_id, vehicle_name
 
 REPORT_FIELDS = REPORT_NAMES
 """gcs.evaluation.report.PhaseReport's figures, shown when phase_finished events carry them."""
@@ -85,9 +85,9 @@ def vehicle_rows(recording: Recording) -> list[list]:
     last frame (s), frames, found and lost events."""
     seen: dict[int, list] = {}
     for frame in recording.frames:
-        if frame.tx or frame.dropped or not is_vehicle_sysid(frame.data[5]):
+        if frame.tx or frame.dropped or not is_vehicle_sysid(frame_source(frame.data)):
             continue
-        key = vehicle_id(network_of_flags(frame.flags), frame.data[5])
+        key = vehicle_id(network_of_flags(frame.flags), frame_source(frame.data))
         row = seen.get(key)
         if row is None:
             seen[key] = [frame.time_ns, frame.time_ns, 1]

@@ -44,7 +44,7 @@ from gcs.recording.wire import (
     split_records,
 )
 from protocol.geodetic import DEFAULT_ORIGIN
-from protocol.mavlink import MAVLinkMessage, dialect, vehicle_id
+from protocol.mavlink import MAVLinkMessage, dialect, frame_source, vehicle_id
 
 CHUNK_BYTES = 512 * 1024
 RAW_MESSAGE_BYTES = 64 * 1024
@@ -117,7 +117,8 @@ class McapRecording:
         decoded = self._decoder.json(data)
         if decoded is not None:
             cls, document = decoded
-            channel = self._decoded_channel(vehicle_id(network_of_flags(flags), data[5]), cls)
+            source = frame_source(data)
+            channel = self._decoded_channel(vehicle_id(network_of_flags(flags), source), cls)
             self._mcap.add_message(channel, time_ns, document, time_ns)
 
     def _decoded_channel(self, system_id: int, cls: type[MAVLinkMessage]) -> int:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from gcs.evaluation.report import SimParams
 from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
+from gcs.station.pilots.handshake import FLIGHT_ALTITUDE_M, READY_TIMEOUT_S
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
 from vehicle_sim.options import setpoint_period_for
@@ -20,7 +21,10 @@ class StationConfig:
     left ends the run (None: the smallest swarm every formation of the scenario allows);
     admit_after_s: steady time before a vehicle that joins or comes back is admitted; origin:
     the geodetic point of the local plane it plans in (GLOBAL_POSITION_INT is converted around
-    it); seed: the run's, for the sensing noise of the vehicles whose rule it hosts."""
+    it); seed: the run's, for the sensing noise of the vehicles whose rule it hosts; altitude:
+    the stock autopilots' flight altitude above their homes; ready_timeout_s: a stock autopilot
+    not flying at it this long after it was found is left out, and one not landed this long
+    after the end of the run is given up."""
 
     vehicles: int
     sim: SimParams = field(default_factory=SimParams)
@@ -34,6 +38,8 @@ class StationConfig:
     admit_after_s: float = ADMIT_AFTER_S
     origin: Origin = DEFAULT_ORIGIN
     seed: int = 0
+    altitude: float = FLIGHT_ALTITUDE_M
+    ready_timeout_s: float = READY_TIMEOUT_S
 
     @property
     def order_period_s(self) -> float:

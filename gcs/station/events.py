@@ -75,6 +75,28 @@ class VehicleRefused(Event):
 
 
 @dataclass(frozen=True)
+class VehicleWaiting(Event):
+    """A stock autopilot on its way to flight (or to the ground) waits for something new."""
+
+    event_kind = EventKind.VEHICLE_WAITING
+    vehicle: VehicleId
+    kind: str
+    waiting_for: str
+    waited_s: float
+
+
+@dataclass(frozen=True)
+class Landed(Event):
+    """The run is over: the vehicles told to land that are down and disarmed, after_s after the
+    order; those that were not within the timeout."""
+
+    event_kind = EventKind.LANDED
+    landed: list[VehicleId]
+    not_landed: list[VehicleId]
+    after_s: float
+
+
+@dataclass(frozen=True)
 class VehicleStatus(Event):
     event_kind = EventKind.VEHICLE_STATUS
     vehicle: VehicleId

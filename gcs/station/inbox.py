@@ -45,10 +45,12 @@ class Inbox:
             return
         if vehicle is None:
             return
-        self.pilots.of(vehicle.id).heard(vehicle, msg, self._clock())
         if msg.get_type() == "STATUSTEXT":
-            self._event(VehicleStatus(vehicle.id, msg.severity, msg.text))
-        elif msg.get_type() == "FORMATION_STATE":
+            text = vehicle.statustext(msg)
+            if text is not None:
+                self._event(VehicleStatus(vehicle.id, msg.severity, text))
+        self.pilots.of(vehicle.id).heard(vehicle, msg, self._clock())
+        if msg.get_type() == "FORMATION_STATE":
             self._state(vehicle, msg)
 
     def take(self, states: list[Taken]) -> None:

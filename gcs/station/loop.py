@@ -30,7 +30,14 @@ from gcs.planning.scenario import Scenario, Step, phases_of
 from gcs.station.beacon import Beacon
 from gcs.station.clocks import POLL_S, Lockstep, RealTime
 from gcs.station.config import StationConfig
-from gcs.station.events import Event, LinkSummary, PhaseFinished, PhaseStarted, VehicleKindFound
+from gcs.station.events import (
+    Event,
+    Landed,
+    LinkSummary,
+    PhaseFinished,
+    PhaseStarted,
+    VehicleKindFound,
+)
 from gcs.station.flight import Flight, PhaseResult
 from gcs.station.inbox import Inbox
 from gcs.station.membership import minimum_vehicles
@@ -88,7 +95,14 @@ class Station:
         self._phase_number = 0
         self._scenario: Scenario | None = None
         briefing = Briefing(
-            config.sim, config.seed, config.lockstep, config.slot_rate, self.networks
+            config.sim,
+            config.seed,
+            config.lockstep,
+            config.slot_rate,
+            self.networks,
+            config.altitude,
+            config.ready_timeout_s,
+            config.origin,
         )
         self.pilots = Pilots(briefing, self.swarm)
         self.relay = Relay(sensing_radius(config.sim.rule), self.pilots, self.now)
@@ -134,6 +148,7 @@ class Station:
             results = []
             for step in scenario.steps:
                 results += self._fly_step(step)
+            self._land()
         finally:
             self.beacon.stop()
             self._flight = None
@@ -163,6 +178,19 @@ class Station:
         states = [self.swarm.vehicles[s].state for s in self.members]
         self._phase_number = max(state.phase for state in states)
         self.slot = self.clock.first_slot(states)
+
+    def _land(self) -> None:
+        """The run is over: land the stock autopilots flying, and wait until they are down and
+        disarmed (one not down within config.ready_timeout_s is given up)."""
+        hosted = [key for key in self.roster.flying() if key in self.pilots.adopted]
+        if not hosted:
+            return
+        began = self.now()
+        self.pilots.land(hosted, began)  # the others keep the last phase's orders meanwhile
+        self.wait(lambda: all(self.pilots.landed(key) for key in hosted))
+        landed = [key for key in hosted if not self.swarm.vehicles[key].armed]
+        not_landed = [key for key in hosted if key not in landed]
+        self.tell(Landed(landed, not_landed, self.now() - began))
 
     def reported(self) -> np.ndarray:
         """The members' positions as they report them."""
@@ -259,6 +287,7 @@ class Station:
         self._recognise(now)
         self.inbox.take(self.pilots.service(now))
         self.roster.leave_out_refused(now)
+        self.roster.tell_waiting(now)
         self.roster.admit(now)
         if self._rounds.due(now, ROUNDS_S):
             self._ask_vehicles(now)

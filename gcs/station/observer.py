@@ -25,6 +25,11 @@ class EventKind(StrEnum):
     """A vehicle found to be a stock autopilot, whose rule the station hosts."""
     VEHICLE_REFUSED = "vehicle_refused"
     """A stock autopilot refused arming or its setpoint mode, or never answered: left out."""
+    VEHICLE_WAITING = "vehicle_waiting"
+    """A stock autopilot on its way to flight waits for something new (arming refused while it
+    boots, its climb), or on its way down."""
+    LANDED = "landed"
+    """The run is over: the vehicles told to land are down (or given up)."""
     VEHICLE_STATUS = "vehicle_status"
     """A vehicle's STATUSTEXT (its failsafe entered and left, refusals)."""
     REPLANNED = "replanned"

@@ -5,6 +5,7 @@ come and go between plans (docs/faults.md). The station asks it every turn of it
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -14,11 +15,21 @@ from gcs.planning.formations import Formation
 from gcs.planning.orders import Orders, RobotIndex, goals
 from gcs.planning.plan import Phase
 from gcs.station.config import StationConfig
-from gcs.station.events import Event, Replanned, VehicleAdmitted, VehicleLost, VehicleRefused
+from gcs.station.events import (
+    Event,
+    Replanned,
+    VehicleAdmitted,
+    VehicleLost,
+    VehicleRefused,
+    VehicleWaiting,
+)
 from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
 from gcs.station.pilots import Pilots
 from gcs.station.swarm import Swarm
 from protocol.mavlink import VehicleId, vehicle_name
+
+REPEAT_S = 10.0
+"""What a vehicle waits for is told again after this long."""
 
 
 class Planned(NamedTuple):
@@ -58,6 +69,8 @@ class Roster:
         """Vehicles admitted and not yet in a plan, with when they were admitted."""
         self.left_out: dict[VehicleId, str] = {}
         """Stock autopilots that refused arming or their mode (or never answered), and why."""
+        self._waiting: dict[tuple[VehicleId, str], float] = {}
+        """When each vehicle on its way to flight was said to wait for each thing."""
 
     @property
     def members(self) -> list[VehicleId]:
@@ -123,6 +136,16 @@ class Roster:
             self._event(VehicleRefused(key, reason))
             if key in self.robot and key not in self.lost:
                 self.lost[key] = now
+
+    def tell_waiting(self, now: float) -> None:
+        """Each time a vehicle on its way to flight (or to the ground) waits for something it
+        was not said to wait for in the last REPEAT_S (an autopilot that boots alternates
+        between its reasons), what and since when."""
+        for key, (waiting_for, waited_s) in self.pilots.waiting(now).items():
+            if now - self._waiting.get((key, waiting_for), -math.inf) >= REPEAT_S:
+                self._waiting[key, waiting_for] = now
+                kind = str(self.swarm.vehicles[key].kind)
+                self._event(VehicleWaiting(key, kind, waiting_for, waited_s))
 
     def candidates(self, now: float) -> list[VehicleId]:
         """Vehicles outside the swarm heard steadily for long enough to be admitted."""

@@ -10,13 +10,13 @@ pilots (`gcs.station.pilots`); a vehicle of no kind yet waits for its first stat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import NewType
 
 import numpy as np
 
-from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, Origin, to_local
+from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, MM, Origin, to_local
 from protocol.mavlink import (
     MAVLinkMessage,
     StateFlag,
@@ -26,6 +26,11 @@ from protocol.mavlink import (
     network_of,
     vehicle_id,
 )
+from protocol.messages import STATUSTEXT_BYTES
+
+SAME_ORIGIN_M = 0.05
+"""LOCAL_POSITION_NED this close to GLOBAL_POSITION_INT (whose 1e-7 degrees are 1.1 cm) is around
+the station's origin."""
 
 VehicleKind = NewType("VehicleKind", str)
 """Who runs a vehicle's follower rule, by the name its pilot gives it (`Pilot.kind`)."""
@@ -54,7 +59,7 @@ class Tracked:
     it was found (again); losses: how often it was lost; autopilot, custom_mode: its latest
     HEARTBEAT's, heard at beat_s; kind: who runs its rule (None: not known yet); local,
     geodetic: its latest LOCAL_POSITION_NED and GLOBAL_POSITION_INT as (x, y) in the station's
-    local plane."""
+    local plane; altitude: metres above its home (GLOBAL_POSITION_INT's relative_alt)."""
 
     id: VehicleId
     heard_s: float
@@ -72,8 +77,27 @@ class Tracked:
     kind: VehicleKind | None = None
     local: tuple[float, float] | None = None
     geodetic: tuple[float, float] | None = None
+    altitude: float | None = None
+    warning: str | None = None
+    """Its latest STATUSTEXT of severity WARNING or worse (why it refuses, as it says it)."""
+    chunks: dict[int, str] = field(default_factory=dict)
+    """The STATUSTEXTs it is sending in chunks, by id, so far."""
     before_loss: MAVLinkMessage | None = None
     """Its last state before it was lost, if it was heard again since and has sent none yet."""
+
+    def statustext(self, msg: MAVLinkMessage) -> str | None:
+        """A STATUSTEXT's text once whole (None while chunks are missing): a text over 50 bytes
+        comes in chunks of one id, the last one shorter (PX4 sends them)."""
+        text = msg.text
+        if msg.id:
+            text = self.chunks.pop(msg.id, "") + text
+            if len(msg.text.encode()) >= STATUSTEXT_BYTES:
+                self.chunks[msg.id] = text
+                return None
+        text = text.strip()
+        if msg.severity <= dialect.MAV_SEVERITY_WARNING:
+            self.warning = text
+        return text
 
     @property
     def network(self) -> int:
@@ -85,9 +109,24 @@ class Tracked:
 
     @property
     def reported(self) -> tuple[float, float] | None:
-        """Where its telemetry says it is: LOCAL_POSITION_NED if it sends it (exact to float32;
-        its origin must be the station's), else GLOBAL_POSITION_INT in the station's plane."""
-        return self.local or self.geodetic
+        """Where its telemetry says it is: GLOBAL_POSITION_INT in the station's plane if it sends
+        it, else LOCAL_POSITION_NED (whose origin is the autopilot's own: a real PX4's is where
+        its EKF started, not the station's; hosted ones go by `geodetic` alone)."""
+        return self.geodetic or self.local
+
+    @property
+    def placed(self) -> tuple[float, float] | None:
+        """Where a stock autopilot is: its GLOBAL_POSITION_INT, or its LOCAL_POSITION_NED where
+        the two agree within SAME_ORIGIN_M (its local origin is the station's, as a plain
+        vehicle's: exact to float32) - a real PX4's is its own EKF origin."""
+        local, geodetic = self.local, self.geodetic
+        if (
+            local is not None
+            and geodetic is not None
+            and math.dist(local, geodetic) <= SAME_ORIGIN_M
+        ):
+            return local
+        return geodetic
 
     @property
     def position(self) -> tuple[float, float]:
@@ -153,7 +192,7 @@ class Swarm:
             vehicle.lost, vehicle.found_s = False, now
             vehicle.before_loss = vehicle.state or vehicle.before_loss
             vehicle.state = vehicle.target = vehicle.seq = None
-            vehicle.local = vehicle.geodetic = vehicle.kind = None
+            vehicle.local = vehicle.geodetic = vehicle.altitude = vehicle.kind = None
             news = Heard.FOUND
         self._count_sequence(vehicle, msg.get_seq())
         vehicle.heard_s = now
@@ -166,6 +205,8 @@ class Swarm:
             vehicle.local = _finite_pair(msg.x, msg.y) or vehicle.local
         elif kind == "GLOBAL_POSITION_INT":
             vehicle.geodetic = self._geodetic(msg) or vehicle.geodetic
+            if vehicle.geodetic is not None:
+                vehicle.altitude = msg.relative_alt / MM
         elif kind == "COMMAND_ACK":
             if (
                 msg.command == dialect.MAV_CMD_COMPONENT_ARM_DISARM
@@ -191,9 +232,11 @@ class Swarm:
         return vehicle
 
     def _geodetic(self, msg: MAVLinkMessage) -> tuple[float, float] | None:
-        """GLOBAL_POSITION_INT's latitude and longitude in the station's local plane."""
+        """GLOBAL_POSITION_INT's latitude and longitude in the station's local plane (None for
+        0, 0: ArduCopter's until its EKF has an origin, measured)."""
         latitude, longitude = msg.lat / DEGREES_E7, msg.lon / DEGREES_E7
-        if not (-90.0 <= latitude <= 90.0 and -180.0 <= longitude <= 180.0):
+        unknown = msg.lat == 0 and msg.lon == 0
+        if unknown or not (-90.0 <= latitude <= 90.0 and -180.0 <= longitude <= 180.0):
             return None
         north, east, _ = to_local(self.origin, latitude, longitude)
         return _finite_pair(float(north), float(east))

@@ -90,6 +90,19 @@ class Pilots:
     def failures(self) -> dict[VehicleId, str]:
         return {key: why for pilot in self._each() for key, why in pilot.failures().items()}
 
+    def waiting(self, now: float) -> dict[VehicleId, tuple[str, float]]:
+        return {key: w for pilot in self._each() for key, w in pilot.waiting(now).items()}
+
+    def land(self, keys: Iterable[VehicleId], now: float) -> None:
+        """`Pilot.land` of these vehicles."""
+        vehicles = self._swarm.vehicles
+        for pilot, group in self._grouped(keys):
+            pilot.land([vehicles[key] for key in group], now)
+
+    def landed(self, key: VehicleId) -> bool:
+        """`Pilot.landed` by the vehicle's pilot."""
+        return self.of(key).landed(self._swarm.vehicles[key])
+
     def service(self, now: float) -> list[Taken]:
         return [taken for pilot in self._each() for taken in pilot.service(now)]
 

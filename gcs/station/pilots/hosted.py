@@ -3,14 +3,16 @@ setpoints and know nothing of our dialect: the station hosts their follower rule
 processes.md, "Vehicle kinds").
 
 Recognised: a HEARTBEAT that names the kind's autopilot, no FORMATION_STATE for KIND_WAIT_S since
-the vehicle was found, and a reported position.
+the vehicle was found, and a GLOBAL_POSITION_INT: a stock autopilot is placed by that, in the
+station's plane (`Tracked.placed`: its LOCAL_POSITION_NED only where the two agree).
 
 Each hosted vehicle has a model in the station: a `vehicle_sim.vehicle.Vehicle`, the very logic
 an own-rule vehicle runs, fed what the station would send that vehicle (its orders, its
 neighbours' relayed states, ticks). Every slot the models of a kind's flying vehicles decide
 together (`decide_together`: one call of `slot_moves`, the noise keyed by each one's id and the
 run's seed, as the batch simulator draws it). The station sends each autopilot its model's new
-position as a SET_POSITION_TARGET_LOCAL_NED, streamed every SETPOINT_PERIOD_S, and takes each
+position as a SET_POSITION_TARGET_GLOBAL_INT at the flight altitude (its LOCAL_NED frame is around
+its own EKF origin, not the station's), streamed every SETPOINT_PERIOD_S, and takes each
 model's FORMATION_STATE (packed under the hosted vehicle's system id and network, signed with the
 station's key if it signs) as if the vehicle had sent it, relaying it to its neighbours as any
 other. The model's echo of a setpoint order is what confirms the order.
@@ -19,14 +21,17 @@ Positions: in real time a model starts each slot where its autopilot reports bei
 it keeps its exact float64 position, and its decision is released only once the autopilot
 reports being within AT_SETPOINT_M of the setpoint, so the next tick waits for the flight.
 
-Before flying, a `Handshake` arms the autopilot and switches it to its setpoint mode; setpoints
-(the vehicle's position) stream from arming on, so PX4 finds a stream when asked for OFFBOARD.
+Before flying, a `Handshake` takes the autopilot's setpoint mode, arms it, takes off (the kind's
+`steps`) and waits for its climb to the flight altitude; setpoints (the vehicle's position at the
+altitude) stream from adoption on, so PX4 finds a stream when asked for OFFBOARD and climbs to it
+once armed. At the end of the run `land` lands it; `landed` once it has disarmed.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from abc import abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
@@ -34,11 +39,11 @@ from typing import ClassVar
 import numpy as np
 
 from gcs.station.messages import pursues
-from gcs.station.pilots.handshake import Handshake, SetpointMode
+from gcs.station.pilots.handshake import Command, Handshake, SetpointMode
 from gcs.station.pilots.pilot import Briefing, Pilot, Taken
 from gcs.station.swarm import Tracked
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect
-from protocol.messages import position_target
+from protocol.messages import global_position_target, stream_requests
 from protocol.signing import keep_fresh, sign_outgoing
 from vehicle_sim.setpoints import Arena
 from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
@@ -83,9 +88,16 @@ class Model:
 
 class Hosted(Pilot):
     """A stock autopilot whose rule the station hosts; a kind names the mode it flies setpoints
-    in."""
+    in, and the steps that bring it to flight."""
 
     mode: ClassVar[SetpointMode]
+    stream_on_ground: ClassVar[bool]
+    """Whether setpoints stream before it has climbed to the flight altitude."""
+
+    @classmethod
+    @abstractmethod
+    def steps(cls, altitude: float) -> list[Command]:
+        """The commands that bring a vehicle of this kind to flight at altitude, in order."""
 
     def __init__(self, briefing: Briefing) -> None:
         super().__init__(briefing)
@@ -95,7 +107,7 @@ class Hosted(Pilot):
 
     @classmethod
     def recognises(cls, vehicle: Tracked, now: float) -> bool:
-        return vehicle.reported is not None and now - vehicle.found_s >= KIND_WAIT_S
+        return vehicle.geodetic is not None and now - vehicle.found_s >= KIND_WAIT_S
 
     def adopt(self, vehicle: Tracked, now: float) -> list[Taken]:
         """A new model from where the autopilot reports being (a new one if it was hosted before
@@ -103,7 +115,7 @@ class Hosted(Pilot):
         briefing = self.briefing
         config = VehicleConfig(
             vehicle.sysid,
-            vehicle.reported,
+            vehicle.placed,
             arena=MODEL_ARENA,
             network=vehicle.network,
             seed=briefing.seed,
@@ -115,8 +127,13 @@ class Hosted(Pilot):
         encoder = dialect.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=VEHICLE_COMPID)
         if self._signing_key is not None:
             sign_outgoing(encoder, self._signing_key, vehicle.network, time.time())
-        hosted = Model(vehicle, model, Handshake(self.mode, now), encoder, model.position.copy())
+        handshake = Handshake(
+            self.mode, self.steps(briefing.altitude), briefing.altitude, briefing.ready_s, now
+        )
+        hosted = Model(vehicle, model, handshake, encoder, model.position.copy())
         self.vehicles[vehicle.id] = hosted
+        for request in stream_requests(vehicle.sysid):  # again: a PX4 had no need to be asked
+            self.networks.send(request, vehicle.id)
         return [(vehicle.id, hosted.packed(model.last_state))]
 
     def drop(self, key: VehicleId) -> None:
@@ -131,9 +148,25 @@ class Hosted(Pilot):
     def failures(self) -> dict[VehicleId, str]:
         return {s: h.handshake.failure for s, h in self.vehicles.items() if h.handshake.failure}
 
+    def waiting(self, now: float) -> dict[VehicleId, tuple[str, float]]:
+        return {
+            key: (h.handshake.waiting, h.handshake.waited(now))
+            for key, h in self.vehicles.items()
+            if h.handshake.failure is None and h.handshake.stuck(now)
+        }
+
     def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
         if msg.get_type() == "COMMAND_ACK":
-            self.vehicles[vehicle.id].handshake.acknowledged(msg, now)
+            self.vehicles[vehicle.id].handshake.acknowledged(msg, now, vehicle.warning)
+
+    def land(self, vehicles: Sequence[Tracked], now: float) -> None:
+        """Land: NAV_LAND, its setpoint stream stopped."""
+        for vehicle in vehicles:
+            self.vehicles[vehicle.id].handshake.land(now)
+
+    def landed(self, vehicle: Tracked) -> bool:
+        handshake = self.vehicles[vehicle.id].handshake
+        return handshake.failure is not None or (not vehicle.armed and handshake.done)
 
     def ask(self, vehicle: Tracked, now: float) -> None:
         """Nothing: its handshake arms it and sets its mode (`service`)."""
@@ -177,9 +210,9 @@ class Hosted(Pilot):
                 self._deliver(hosted, tick, now)
             chosen = [h for h in models if h.model.decision_owed]
         else:
-            chosen = [h for h in models if h.vehicle.reported]
+            chosen = [h for h in models if h.vehicle.placed]
             for hosted in chosen:
-                hosted.model.position = np.array(hosted.vehicle.reported, dtype=float)
+                hosted.model.position = np.array(hosted.vehicle.placed, dtype=float)
         if not chosen:
             return []
         states = decide_together([h.model for h in chosen], now)
@@ -203,14 +236,16 @@ class Hosted(Pilot):
         taken = []
         for key, hosted in self.vehicles.items():
             vehicle, handshake = hosted.vehicle, hosted.handshake
-            handshake.heartbeat(vehicle.custom_mode, vehicle.beat_s, now)
-            hosted.model.armed = handshake.done
+            handshake.heartbeat(vehicle.custom_mode, vehicle.armed, vehicle.beat_s, now)
+            handshake.climbed(vehicle.altitude, now)
+            hosted.model.armed = handshake.done and not handshake.landing
             command = handshake.due(vehicle.sysid, now)
             if command is not None:
                 self.networks.send(command, key)
-            if handshake.failure is None:
+            streams = self.stream_on_ground or handshake.done
+            if streams and handshake.failure is None and not handshake.landing:
                 self._stream(hosted, now)
-            if hosted.waiting is not None and _at(vehicle.reported, hosted.setpoint):
+            if hosted.waiting is not None and _at(vehicle.placed, hosted.setpoint):
                 taken.append((key, hosted.waiting))
                 hosted.waiting = None
         return taken
@@ -218,7 +253,11 @@ class Hosted(Pilot):
     def _stream(self, hosted: Model, now: float, force: bool = False) -> None:
         if force or now - hosted.sent_s >= SETPOINT_PERIOD_S:
             x, y = (float(v) for v in hosted.setpoint)
-            self.networks.send(position_target(hosted.model.sysid, x, y), hosted.vehicle.id)
+            briefing = self.briefing
+            setpoint = global_position_target(
+                hosted.model.sysid, briefing.origin, x, y, briefing.altitude
+            )
+            self.networks.send(setpoint, hosted.vehicle.id)
             hosted.sent_s = now
 
 

@@ -9,6 +9,7 @@ from gcs.station.messages import acknowledged
 from gcs.station.pilots.pilot import Briefing, Pilot, Taken
 from gcs.station.swarm import OWN_RULE, Tracked
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect, network_of
+from protocol.messages import stream_requests
 
 REQUEST_PERIOD_S = 1.0
 """Arming and state requests to a vehicle that has not answered are repeated this often."""
@@ -28,7 +29,8 @@ class OwnRule(Pilot):
     def ask(self, vehicle: Tracked, now: float) -> None:
         """Arm it, and ask for a state if it sent none, every REQUEST_PERIOD_S until it answers.
         A heartbeat naming an autopilot the station may host and no state yet: not armed, until
-        its kind is known (its pilot arms it and checks the COMMAND_ACK)."""
+        its kind is known (its pilot arms it and checks the COMMAND_ACK), and asked for the
+        telemetry a stock autopilot streams only when asked, until it reports a position."""
         answered = vehicle.armed and vehicle.state is not None
         if answered or now - self._asked.get(vehicle.id, -math.inf) < REQUEST_PERIOD_S:
             return
@@ -36,6 +38,9 @@ class OwnRule(Pilot):
         maybe_hosted = vehicle.autopilot in self._hosted_autopilots and vehicle.kind != OWN_RULE
         if not vehicle.armed and not maybe_hosted:
             self._command(vehicle, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if maybe_hosted and vehicle.reported is None:
+            for request in stream_requests(vehicle.sysid):
+                self.networks.send(request, vehicle.id)
         if vehicle.state is None:
             state_id = dialect.MAVLINK_MSG_ID_FORMATION_STATE
             self._command(vehicle, dialect.MAV_CMD_REQUEST_MESSAGE, float(state_id))

@@ -8,7 +8,9 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from gcs.evaluation.report import SimParams
+from gcs.station.pilots.handshake import FLIGHT_ALTITUDE_M, READY_TIMEOUT_S
 from gcs.station.swarm import Tracked, VehicleKind
+from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, VehicleId
 from protocol.networks import Networks
 
@@ -20,13 +22,17 @@ station to take as if that vehicle had sent it."""
 @dataclass(frozen=True)
 class Briefing:
     """What every pilot of a station is given: the run's rule and seed, its clock (lockstep or
-    real time at slot_rate) and the station's links."""
+    real time at slot_rate), the station's links, and how a stock autopilot flies: at altitude
+    metres above its home, ready within ready_s of being found, positions around origin."""
 
     sim: SimParams
     seed: int
     lockstep: bool
     slot_rate: float
     networks: Networks
+    altitude: float = FLIGHT_ALTITUDE_M
+    ready_s: float = READY_TIMEOUT_S
+    origin: Origin = DEFAULT_ORIGIN
 
 
 class Pilot(ABC):
@@ -58,6 +64,17 @@ class Pilot(ABC):
     def failures(self) -> dict[VehicleId, str]:
         """Its vehicles that will not fly (refused to, or never answered), and why."""
         return {}
+
+    def waiting(self, now: float) -> dict[VehicleId, tuple[str, float]]:
+        """Its vehicles on their way to flight: what each waits for, and for how long."""
+        return {}
+
+    def land(self, vehicles: Sequence[Tracked], now: float) -> None:  # noqa: B027
+        """The run is over: land these vehicles."""
+
+    def landed(self, vehicle: Tracked) -> bool:
+        """Whether a vehicle told to land is down and disarmed (or will not be)."""
+        return True
 
     @abstractmethod
     def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
