@@ -10,7 +10,8 @@ import time
 
 import pytest
 
-pytestmark = pytest.mark.process
+# Not beside the real autopilots' flight (tests/test_sitl.py): its hogs would starve them.
+pytestmark = [pytest.mark.process, pytest.mark.xdist_group("sitl")]
 
 HOGS = 3
 HOG_S = 30.0

@@ -1,8 +1,8 @@
 """Real autopilots in the formation: ArduCopter and PX4 SITL instances, started by `formation
-launch --sitl`, take off, fly the formation and land. These run when FORMATION_ARDUPILOT_SITL and
-FORMATION_PX4_SITL name the binaries (.ci/run sets them from ../shared/sitl), and are skipped,
-with the reason, otherwise. Each takes a few minutes: the autopilots refuse to arm for their first
-35-42 s."""
+launch --sitl`, take off, fly the formation and land. This runs when FORMATION_ARDUPILOT_SITL and
+FORMATION_PX4_SITL name the binaries (.ci/run sets them from ../shared/sitl), and is skipped,
+with the reason, otherwise. It takes about three minutes: the autopilots refuse to arm for their
+first 35-42 s."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from harness import until
 from mcap.reader import make_reader
 
 from gcs.sitl import ENVIRONMENT
@@ -23,6 +22,8 @@ from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, MM, to_local
 pytestmark = [
     pytest.mark.sitl,
     pytest.mark.process,
+    # Beside the flights (conftest.py), not after them: it mostly waits for the autopilots.
+    pytest.mark.xdist_group("sitl"),
     pytest.mark.skipif(
         not all(os.environ.get(variable) for variable in ENVIRONMENT.values()),
         reason="no SITL autopilots: set FORMATION_ARDUPILOT_SITL and FORMATION_PX4_SITL to the "
@@ -31,7 +32,7 @@ pytestmark = [
 ]
 
 RUN_S = 300.0
-"""Boot (up to 42 s), climb, two phases and the landing, on two loaded cores."""
+"""Boot (up to 42 s), climb, three phases and the landing, on two loaded cores."""
 SEPARATION_M = 1.0
 """Closer than this is a collision, as the station counts one (SimParams.collision_distance)."""
 
@@ -100,10 +101,15 @@ def sitl_folders() -> set[Path]:
     return set(Path(tempfile.gettempdir()).glob("formation-sitl-*"))
 
 
-def test_two_arducopters_two_px4s_and_four_of_ours_take_off_fly_two_modes_and_land(spawn, tmp_path):
+def test_arducopters_px4s_and_ours_take_off_fly_two_modes_lose_one_and_land(spawn, tmp_path):
+    """Two ArduCopters, two PX4s and four of our vehicles take off, fly a leader-mode and a
+    center-mode phase without collision (measured from the autopilots' own GLOBAL_POSITION_INT),
+    then an ArduCopter killed in the third phase is lost and the others re-plan and reach it,
+    and land. One flight for all of it: the autopilots' boot alone takes 42 s."""
     steps = [
         {"formation": "line", "mode": "leader", "leader": 0},
         {"formation": "circle", "mode": "center"},
+        {"formation": "line", "mode": "center"},
     ]
     log = tmp_path / "run.mcap"
     folders = sitl_folders()
@@ -115,6 +121,9 @@ def test_two_arducopters_two_px4s_and_four_of_ours_take_off_fly_two_modes_and_la
         "--json",
         f"--log={log}",
     )
+    launch.stderr.wait(lambda line: "phase 3 (line (center)) started" in line, timeout=RUN_S)
+    (victim,) = [pid for pid, argv in sitl_processes().items() if sysid_of(argv) == 6]
+    os.kill(victim, signal.SIGKILL)
     assert launch.wait(timeout=RUN_S) == 0, "\n".join(launch.stderr.lines[-30:])
     progress = launch.stderr.lines
     for sysid, kind in ((5, "ardupilot"), (6, "ardupilot"), (7, "px4"), (8, "px4")):
@@ -122,35 +131,16 @@ def test_two_arducopters_two_px4s_and_four_of_ours_take_off_fly_two_modes_and_la
         assert found in progress
         climb = f"formation launch: vehicle {sysid} ({kind}) waits for the climb to 10 m"
         assert any(line.startswith(climb) for line in progress)
-    landed = "formation launch: 4 vehicle(s) landed and disarmed in "
+    lost = [line for line in progress if " lost (silent " in line]
+    assert len(lost) == 1 and lost[0].startswith("formation launch: vehicle 6 lost"), lost
+    landed = "formation launch: 3 vehicle(s) landed and disarmed in "
     assert [line for line in progress if line.startswith(landed)], progress[-10:]
     phases = json.loads(launch.stdout.lines[-1])["phases"]
-    assert [p["name"] for p in phases] == ["line (leader)", "circle (center)"]
-    assert all(p["reached"] and p["collisions"] == 0 for p in phases), phases
+    names = [p["name"] for p in phases]
+    assert names[:2] == ["line (leader)", "circle (center)"] and names[-1] == "line (center)"
+    assert all(p["reached"] and p["collisions"] == 0 for p in phases[:2]), phases
+    assert phases[-1]["vehicles"] == 7 and phases[-1]["reached"], phases
     tracks = flown_positions(log, {5, 6, 7, 8})
     assert all(len(track) > 50 for track in tracks.values()), {s: len(t) for s, t in tracks.items()}
     assert closest_approach(tracks) > SEPARATION_M
     assert not sitl_processes() and sitl_folders() == folders
-
-
-def test_an_arducopter_killed_mid_phase_is_lost_and_the_others_fly_on(spawn, tmp_path):
-    steps = [{"formation": "circle", "mode": "center"}, {"formation": "line", "mode": "center"}]
-    launch = spawn(
-        "launch",
-        f"--scenario={scenario(tmp_path, 4, steps)}",
-        "--sitl=ardupilot:2",
-        "--seed=5",
-        "--json",
-        "--no-log",
-    )
-    launch.stderr.wait(lambda line: "phase 1 (circle (center)) started" in line, timeout=RUN_S)
-    (victim,) = [pid for pid, argv in sitl_processes().items() if sysid_of(argv) == 3]
-    os.kill(victim, signal.SIGKILL)
-    assert launch.wait(timeout=RUN_S) == 0, "\n".join(launch.stderr.lines[-30:])
-    progress = launch.stderr.lines
-    lost = [line for line in progress if " lost (silent " in line]
-    assert len(lost) == 1 and lost[0].startswith("formation launch: vehicle 3 lost"), lost
-    phases = json.loads(launch.stdout.lines[-1])["phases"]
-    assert phases[-1]["name"] == "line (center)" and phases[-1]["vehicles"] == 3, phases
-    assert phases[-1]["reached"], phases
-    until(lambda: not sitl_processes() or None)

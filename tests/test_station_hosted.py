@@ -194,7 +194,9 @@ def test_landing_sends_nav_land_until_accepted_and_asks_no_mode_back():
     assert handshake.due(1, 60.0).command == dialect.MAV_CMD_NAV_LAND
     handshake.acknowledged(ack(dialect.MAV_CMD_NAV_LAND, ACCEPTED), 60.2)
     handshake.heartbeat(PX4_HOLD, True, 61.0, 61.0)
-    assert handshake.due(1, 62.0) is None and handshake.waiting == "touch-down"
+    assert handshake.due(1, 62.0) is None and handshake.failure is None
+    assert handshake.due(1, 60.0 + READY_TIMEOUT_S + 0.1) is None  # still armed: given up
+    assert handshake.failure == f"not landed within {READY_TIMEOUT_S:g} s: waiting for touch-down"
 
 
 # -- stations flying stock autopilots -----------------------------------------------------------

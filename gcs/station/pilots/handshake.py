@@ -24,8 +24,8 @@ READY_TIMEOUT_S = 180.0
 PX4's 35 s boot even at its slowest measured pace under load (0.3x real time), with the climb."""
 CLIMBED = 0.8
 """A vehicle at this share of its flight altitude has climbed to it: PX4's altitude above its
-home read up to 0.8 m below zero on the ground (measured), and one PX4 was seen hovering short of
-9 m at a 10 m setpoint for a minute."""
+home read up to 0.8 m below zero on the ground (measured), and one PX4 of a pair did not read 9 m
+within a minute of a 10 m setpoint (its altitude was not recorded)."""
 STUCK_S = 2.0
 """A vehicle that waits this long for the same thing is said to wait for it."""
 FOR_GOOD = (dialect.MAV_RESULT_DENIED, dialect.MAV_RESULT_UNSUPPORTED)
@@ -155,8 +155,9 @@ class Handshake:
         return "nothing" if self._climbed else f"the climb to {self.altitude:g} m"
 
     def due(self, sysid: int, now: float) -> MAVLinkMessage | None:
-        """The command to send now, if any; gives up once it waited timeout_s to fly."""
-        if self.failure is not None or self.done:
+        """The command to send now, if any; gives up once it waited timeout_s to fly (or, landing,
+        to be down)."""
+        if self.failure is not None or (self.done and not self.landing):
             return None
         if self.waited(now) > self.timeout_s:
             done = "landed" if self.landing else "ready"

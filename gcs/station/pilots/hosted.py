@@ -165,6 +165,7 @@ class Hosted(Pilot):
             self.vehicles[vehicle.id].handshake.land(now)
 
     def landed(self, vehicle: Tracked) -> bool:
+        """Disarmed since NAV_LAND was accepted, or given up."""
         handshake = self.vehicles[vehicle.id].handshake
         return handshake.failure is not None or (not vehicle.armed and handshake.done)
 
