@@ -168,7 +168,7 @@ def mavproxy_log(tlog: Path, monkeypatch) -> Seen:
     monkeypatch.setattr(mavutil, "mavlink", dialect)  # what set_dialect does, for our dialect
     log = mavutil.mavlink_connection(str(tlog))
     seen = Seen()
-    kinds = ["HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED"]
+    kinds = ["HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_GLOBAL_INT"]
     while (msg := log.recv_match(type=kinds)) is not None:
         kind, system = msg.get_type(), msg.get_srcSystem()
         if kind == "HEARTBEAT" and msg.type != dialect.MAV_TYPE_GCS:
