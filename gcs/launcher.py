@@ -129,9 +129,8 @@ class LaunchConfig:
     def _check_plain(self) -> None:
         n = self.simulated
         if n < 0:
-            raise InputError(
-                f"--sitl: {self.sitl_count} SITL vehicles, more than the {self.station.vehicles}"
-            )
+            total = self.station.vehicles
+            raise InputError(f"--sitl: {self.sitl_count} SITL vehicles, more than the {total}")
         if not 0 <= self.plain <= n:
             raise InputError(f"--plain must be between 0 and the {n} vehicles, got {self.plain}")
         if not self.plain and (self.autopilot, self.max_speed, self.boot_s) != (None,) * 3:

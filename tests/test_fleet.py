@@ -361,6 +361,16 @@ def test_the_launcher_runs_one_kind_of_vehicle_in_each_process():
             "--autopilot, --max-speed and --boot-time are for plain vehicles (--plain K)",
         ),
         (["--plain=2", "--max-speed=0"], "--max-speed must be a finite m/s > 0, got 0.0"),
+        (
+            ["--sitl=copter:2"],
+            "--sitl: unknown autopilot 'copter' (ardupilot or px4), in 'copter:2'",
+        ),
+        (["--sitl=px4:0"], "--sitl: px4 needs a count of at least 1 (e.g. px4:2)"),
+        (
+            ["--sitl=ardupilot:2", "--sitl-dir=/nowhere"],
+            "--sitl-dir /nowhere: /nowhere/ardupilot/arducopter is not an executable ardupilot "
+            "SITL binary",
+        ),
     ],
 )  # fmt: skip
 def test_launch_refuses_bad_plain_vehicles_and_origins_in_one_line(args, problem, capsys, tmp_path):

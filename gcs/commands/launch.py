@@ -60,8 +60,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     sitl = parser.add_argument_group("real autopilots (SITL)")
     sitl.add_argument(
         "--sitl",
-        type=parse_sitl,
-        default=(),
         metavar="KIND:K[,KIND:K]",
         help="the last vehicles (after the plain ones) are real ArduCopter or PX4 SITL "
         "instances, e.g. ardupilot:4,px4:2",
@@ -80,12 +78,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     scenario = named_scenario(args.scenario, args.vehicles)
     swarm = SwarmOptions.parsed(args, scenario.vehicles)
-    if args.sitl and args.slot_rate is None:  # the rule must not outrun the real autopilots
-        kinds = [kind for kind, _ in args.sitl]
+    sitl = parse_sitl(args.sitl) if args.sitl else ()
+    if sitl and args.slot_rate is None:  # the rule must not outrun the real autopilots
+        kinds = [kind for kind, _ in sitl]
         rate = sitl_slot_rate(kinds, swarm.rule.u_max, swarm.slot_rate)
         swarm = dataclasses.replace(swarm, slot_rate=rate)
     # A real autopilot may refuse to arm for its whole --ready-timeout, then climbs.
-    gather_s = GATHER_TIMEOUT_S + (args.ready_timeout if args.sitl else 0.0)
+    gather_s = GATHER_TIMEOUT_S + (args.ready_timeout if sitl else 0.0)
     config = LaunchConfig(
         station=station_config(swarm, args, gather_s),
         seed=swarm.seed,
@@ -98,8 +97,8 @@ def run(args: argparse.Namespace) -> int:
         max_speed=args.max_speed,
         boot_s=args.boot_time,
         networks=args.networks,
-        sitl=args.sitl,
-        sitl_binaries=find_binaries([kind for kind, _ in args.sitl], args.sitl_dir),
+        sitl=sitl,
+        sitl_binaries=find_binaries([kind for kind, _ in sitl], args.sitl_dir),
     )
     live = live_observer(args)
     recorder = open_recorder(args, swarm, "udpin:127.0.0.1 (launcher)")

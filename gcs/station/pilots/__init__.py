@@ -7,8 +7,8 @@ whose rule the station hosts (`hosted`), are recognised by the autopilot their H
 PILOTS.
 
 Adding a kind (another autopilot, a real PX4's quirk): a module in this package with a `Pilot`
-subclass (for a stock autopilot, a `Hosted` one naming its kind and setpoint mode, as `px4`
-does), and its line in PILOTS.
+subclass (for a stock autopilot, a `Hosted` one naming its kind, its setpoint mode, its steps to
+flight and whether setpoints stream on the ground, as `px4` does), and its line in PILOTS.
 """
 
 from __future__ import annotations
