@@ -154,15 +154,17 @@ def measure(kind: str, n: int, sitl_dir: str | None, own: bool) -> list:
 
 
 def plot(rows: list[list], path: str) -> None:
-    """Slots to reach the circle and the slowest vehicle's median lag, against N, per kind."""
+    """Slots to reach the circle and the slowest vehicle's median lag, against N, per kind and
+    slot rate."""
     from gcs.output.plots import plt, save
 
     figure, (slots, lag) = plt.subplots(1, 2, figsize=(11, 4.5))
-    for kind in sorted({row[1] for row in rows}):
-        mine = [row for row in rows if row[1] == kind]
-        slots.plot([r[0] for r in mine], [r[5] for r in mine], "o-", label=kind)
+    for kind, rate in sorted({(row[1], row[2]) for row in rows}):
+        mine = [row for row in rows if (row[1], row[2]) == (kind, rate)]
+        label = f"{kind} at {rate:g} slots/s"
+        slots.plot([r[0] for r in mine], [r[5] for r in mine], "o-", label=label)
         if kind != "own":
-            lag.plot([r[0] for r in mine], [r[10] for r in mine], "o-", label=kind)
+            lag.plot([r[0] for r in mine], [r[10] for r in mine], "o-", label=label)
     slots.set_ylabel("slots to reach the circle")
     lag.set_ylabel("slowest vehicle's median lag behind its setpoint (m)")
     for axes in (slots, lag):
