@@ -52,8 +52,8 @@ from gcs.station.observer import EventKind, NullObserver
 from protocol.link import Link, receive_buffer_for
 from protocol.mavlink import GCS_COMPID, GCS_SYSID
 from vehicle_sim import paper
-from vehicle_sim.options import swarm_frame_rate
 from vehicle_sim.params import RuleParams
+from vehicle_sim.rates import swarm_frame_rate
 
 GOAL_MB = 60.0
 GOAL_PER_VEHICLE_MB = 10.0

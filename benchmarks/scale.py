@@ -3,7 +3,7 @@
 For each N the launcher (`gcs.launcher.launch`, as `formation launch --vehicles N` with no other
 option) starts the GCS in this process and N vehicles spread over a few fleet processes, at the
 paper's density (area, start square, far center and arena scaled to N), with the slot rate and
-the telemetry the defaults choose for N (`vehicle_sim.options.slot_rate_for`,
+the telemetry the defaults choose for N (`vehicle_sim.rates.slot_rate_for`,
 `telemetry_rate_for`) and the station's receive buffer sized for the swarm
 (`protocol.link.receive_buffer_for`). "N+hog" flies N with a CPU hog beside it (a busy process
 for the whole run). The station lowers its slot rate when it falls behind real time and raises
@@ -55,7 +55,7 @@ from gcs.station import StationConfig
 from gcs.station.observer import EventKind
 from protocol.link import DATAGRAM_COST_BYTES, Link, receive_buffer_for
 from protocol.mavlink import GCS_COMPID, GCS_SYSID
-from vehicle_sim.options import slot_rate_for, swarm_frame_rate, telemetry_rate_for
+from vehicle_sim.rates import slot_rate_for, swarm_frame_rate, telemetry_rate_for
 
 GOAL_VEHICLES = 250
 GOAL_TOTAL_MB = 2048.0

@@ -41,8 +41,9 @@ from protocol.impair import Impairment
 from protocol.link import receive_buffer_for
 from protocol.mavlink import DEFAULT_TELEMETRY_RATE, MAX_NETWORKS, is_vehicle_sysid, vehicle_id
 from protocol.networks import Networks, check_room, networks_for
-from vehicle_sim.options import SwarmOptions, swarm_frame_rate
+from vehicle_sim.options import SwarmOptions
 from vehicle_sim.paper import random_start, start_side_for
+from vehicle_sim.rates import swarm_frame_rate
 
 STOP_TIMEOUT_S = 5.0
 GATHER_TIMEOUT_S = 120.0

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from protocol.errors import InputError
 from protocol.geodetic import DEGREES_E7, Origin
-from vehicle_sim.options import SLOT_RATES
+from vehicle_sim.rates import SLOT_RATES
 
 KINDS = ("ardupilot", "px4")
 ENVIRONMENT = {"ardupilot": "FORMATION_ARDUPILOT_SITL", "px4": "FORMATION_PX4_SITL"}

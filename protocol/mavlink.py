@@ -39,7 +39,7 @@ LOST_AFTER_S = 5.0
 
 DEFAULT_SLOT_RATE = 6.0
 """Real-time slots per second: the paper scenario's ~290 slots take under a minute (a larger
-swarm's default is lower, `vehicle_sim.options.slot_rate_for`)."""
+swarm's default is lower, `vehicle_sim.rates.slot_rate_for`)."""
 MAX_SLOT_RATE = 100.0
 """The fastest slot clock a vehicle takes from FORMATION_CLOCK."""
 DEFAULT_TELEMETRY_RATE = 10.0

@@ -25,17 +25,16 @@ from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from vehicle_sim import paper
 from vehicle_sim.command import plain_config, vehicle_config
-from vehicle_sim.options import (
+from vehicle_sim.options import arena, default_starts
+from vehicle_sim.params import RuleParams
+from vehicle_sim.rates import (
     SLOT_RATES,
-    arena,
-    default_starts,
     setpoint_period_for,
     setpoint_timeout_for,
     slot_rate_for,
     swarm_frame_rate,
     telemetry_rate_for,
 )
-from vehicle_sim.params import RuleParams
 
 
 def formation(*args: str) -> subprocess.CompletedProcess:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from gcs.station.pace import MAX_RAISE_AFTER_S, RAISE_AFTER_S, Pace, PaceChange
-from vehicle_sim.options import SLOT_RATES
+from vehicle_sim.rates import SLOT_RATES
 
 
 class Slots:

@@ -18,43 +18,25 @@ from protocol.impair import Impairment, parse_impairment
 from protocol.mavlink import (
     DEFAULT_SLOT_RATE,
     DEFAULT_TELEMETRY_RATE,
-    HEARTBEAT_PERIOD_S,
     MAX_NETWORKS,
     VEHICLE_SYSIDS,
 )
 from protocol.signing import key_from_hex
 from vehicle_sim import paper
 from vehicle_sim.autopilot import MAX_SPEED
-from vehicle_sim.common import BEAT_IDS, TELEMETRY_IDS
-from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S, FailsafeTimes
+from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.firmware import ARDUPILOT_BOOT_S, FIRMWARES, PX4_BOOT_S
 from vehicle_sim.params import RuleParams
-from vehicle_sim.setpoints import Arena
-
-SWARM_TELEMETRY_RATE = 500.0
-"""LOCAL_POSITION_NED per second from the whole swarm at most, by default: Skybrush's 250 drones
-at 2 Hz on one MAVLink network. The station steers by FORMATION_STATE, not by this telemetry, so a
-larger swarm reports its positions less often rather than crowding the link."""
-
-SWARM_SLOT_RATE = 1500.0
-"""Decisions per second from the whole swarm at most, by default: two cores fly 250 vehicles at
-6 slots/s with room to spare, and not 1000 at 2 beside a busy process (docs/processes.md#overload).
-"""
-SLOT_RATES = (
-    *(100.0, 50.0, 40.0, 30.0, 20.0, 15.0, 12.0, 10.0, 8.0, 6.0, 5.0, 4.0, 3.0),
-    *(2.5, 2.0, 1.5, 1.0, 0.75, 0.5, 0.25),
+from vehicle_sim.rates import (
+    SETPOINT_PERIOD_S,
+    SWARM_SETPOINT_RATE,
+    SWARM_SLOT_RATE,
+    SWARM_TELEMETRY_RATE,
+    setpoint_timeout_for,
+    slot_rate_for,
+    telemetry_rate_for,
 )
-"""The slot rates a swarm's default is one of (`slot_rate_for`), fastest first; a station that
-falls behind real time steps down them, and up again to the rate it was given
-(`gcs.station.pace`)."""
-
-
-SETPOINT_PERIOD_S = 0.4
-"""A station re-sends each vehicle its setpoint this often (2.5 Hz, above PX4's 2 Hz), in a
-swarm of up to 200..."""
-SWARM_SETPOINT_RATE = 500.0
-"""...and beyond, as rarely as keeps the whole swarm's setpoints at this many a second (each
-answered by an echo): at 1000 vehicles they, not the slots, were the station's load."""
+from vehicle_sim.setpoints import Arena
 
 
 def point(text: str) -> np.ndarray:
@@ -208,12 +190,6 @@ def add_vehicle_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def telemetry_rate_for(n: int) -> float:
-    """The default telemetry rate of each of n vehicles: the whole swarm's at most
-    SWARM_TELEMETRY_RATE."""
-    return min(DEFAULT_TELEMETRY_RATE, SWARM_TELEMETRY_RATE / n)
-
-
 def telemetry_rate(args: argparse.Namespace, n: int) -> float:
     """--telemetry-rate, else the default for a swarm of n (InputError unless > 0)."""
     rate = telemetry_rate_for(n) if args.telemetry_rate is None else args.telemetry_rate
@@ -222,39 +198,12 @@ def telemetry_rate(args: argparse.Namespace, n: int) -> float:
     return rate
 
 
-def slot_rate_for(n: int) -> float:
-    """The default slot rate of a swarm of n: the fastest of SLOT_RATES up to DEFAULT_SLOT_RATE
-    at which the whole swarm decides at most SWARM_SLOT_RATE times a second."""
-    fitting = (r for r in SLOT_RATES if r <= DEFAULT_SLOT_RATE and n * r <= SWARM_SLOT_RATE)
-    return next(fitting, SLOT_RATES[-1])
-
-
 def slot_rate(args: argparse.Namespace, n: int) -> float:
     """--slot-rate, else the default for a swarm of n (InputError unless a finite rate > 0)."""
     rate = slot_rate_for(n) if args.slot_rate is None else args.slot_rate
     if not (math.isfinite(rate) and rate > 0):
         raise InputError(f"--slot-rate must be > 0, got {rate}")
     return rate
-
-
-def swarm_frame_rate(n: int, slot_rate: float, telemetry_hz: float | None = None) -> float:
-    """The frames per second n vehicles send a GCS: each a FORMATION_STATE a slot, its position
-    telemetry (default: the rate for n) and its beat."""
-    rate = telemetry_rate_for(n) if telemetry_hz is None else telemetry_hz
-    beat = len(BEAT_IDS) / HEARTBEAT_PERIOD_S
-    return n * (slot_rate + len(TELEMETRY_IDS) * rate + beat)
-
-
-def setpoint_period_for(n: int) -> float:
-    """How often a station re-sends each vehicle of a swarm of n its setpoint (and its
-    FORMATION_FOLLOW, until it is acknowledged)."""
-    return max(SETPOINT_PERIOD_S, n / SWARM_SETPOINT_RATE)
-
-
-def setpoint_timeout_for(n: int) -> float:
-    """How long a vehicle of a swarm of n holds on without a setpoint, by default: PX4's 1 s
-    while its station streams at 2.5 Hz, 2.5 stream periods of a larger swarm's."""
-    return max(SETPOINT_TIMEOUT_S, 2.5 * setpoint_period_for(n))
 
 
 def add_size_option(parser: argparse.ArgumentParser, default: int | None, what: str) -> None:

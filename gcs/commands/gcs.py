@@ -43,8 +43,8 @@ from vehicle_sim.options import (
     add_seed_option,
     add_size_option,
     size_at_least,
-    swarm_frame_rate,
 )
+from vehicle_sim.rates import swarm_frame_rate
 
 DEFAULT_LISTEN = "udpin:127.0.0.1:14550"
 

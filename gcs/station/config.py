@@ -9,7 +9,7 @@ from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
 from gcs.station.pilots.handshake import FLIGHT_ALTITUDE_M, READY_TIMEOUT_S
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
-from vehicle_sim.options import setpoint_period_for
+from vehicle_sim.rates import setpoint_period_for
 
 
 @dataclass(frozen=True)
@@ -45,5 +45,5 @@ class StationConfig:
     def order_period_s(self) -> float:
         """Orders are re-sent this often: setpoints streamed, FORMATION_FOLLOW until
         acknowledged; less often in a larger swarm, whose vehicles wait longer for a setpoint
-        (`vehicle_sim.options.setpoint_period_for`)."""
+        (`vehicle_sim.rates.setpoint_period_for`)."""
         return setpoint_period_for(self.vehicles)

@@ -15,7 +15,7 @@ from collections import deque
 from dataclasses import dataclass
 from itertools import pairwise
 
-from vehicle_sim.options import SLOT_RATES
+from vehicle_sim.rates import SLOT_RATES
 
 WINDOW_S = 10.0
 """The station judges whether it keeps up on its last slots of this many seconds (a phase's
