@@ -128,16 +128,12 @@ def stream_requests(target_system: int) -> list[MAVLinkMessage]:
 
 def message_interval(target_system: int, msgid: int, hz: float) -> MAVLinkMessage:
     """MAV_CMD_SET_MESSAGE_INTERVAL: stream message msgid at hz (0: stop it)."""
-    return dialect.MAVLink_command_long_message(
-        target_system,
-        VEHICLE_COMPID,
-        dialect.MAV_CMD_SET_MESSAGE_INTERVAL,
-        0,
-        float(msgid),
-        1e6 / hz if hz else -1.0,
-        0,
-        0,
-        0,
-        0,
-        0,
-    )
+    interval_us = 1e6 / hz if hz else -1.0
+    return command_long(target_system, dialect.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us)
+
+
+def command_long(target_system: int, command: int, *params: float) -> MAVLinkMessage:
+    """COMMAND_LONG to a vehicle's autopilot, its first confirmation: params 1 to 7, those not
+    given 0."""
+    padded = (*(float(p) for p in params), *(0.0,) * (7 - len(params)))
+    return dialect.MAVLink_command_long_message(target_system, VEHICLE_COMPID, command, 0, *padded)

@@ -11,7 +11,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, dialect
+from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.messages import command_long
 
 FLIGHT_ALTITUDE_M = 10.0
 """Stock autopilots take off to this many metres above their home and fly the formation there."""
@@ -53,8 +54,7 @@ class Command:
     sent_s: float = -math.inf
 
     def message(self, sysid: int) -> MAVLinkMessage:
-        params = (*self.params, *(0.0,) * (7 - len(self.params)))
-        return dialect.MAVLink_command_long_message(sysid, VEHICLE_COMPID, self.command, 0, *params)
+        return command_long(sysid, self.command, *self.params)
 
 
 def mode_command(mode: SetpointMode) -> Command:

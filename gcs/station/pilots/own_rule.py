@@ -8,8 +8,8 @@ from collections.abc import Collection, Sequence
 from gcs.station.messages import acknowledged
 from gcs.station.pilots.pilot import Briefing, Pilot, Taken
 from gcs.station.swarm import OWN_RULE, Tracked
-from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect, network_of
-from protocol.messages import stream_requests
+from protocol.mavlink import MAVLinkMessage, VehicleId, dialect, network_of
+from protocol.messages import command_long, stream_requests
 
 REQUEST_PERIOD_S = 1.0
 """Arming and state requests to a vehicle that has not answered are repeated this often."""
@@ -46,10 +46,7 @@ class OwnRule(Pilot):
             self._command(vehicle, dialect.MAV_CMD_REQUEST_MESSAGE, float(state_id))
 
     def _command(self, vehicle: Tracked, command: int, param1: float) -> None:
-        msg = dialect.MAVLink_command_long_message(
-            vehicle.sysid, VEHICLE_COMPID, command, 0, param1, 0, 0, 0, 0, 0, 0
-        )
-        self.networks.send(msg, vehicle.id)
+        self.networks.send(command_long(vehicle.sysid, command, param1), vehicle.id)
 
     def drop(self, key: VehicleId) -> None:
         """Nothing to forget: it was never adopted."""
