@@ -267,14 +267,15 @@ class Vehicle(CommonVehicle):
 
     def watchdog(self, now: float) -> Reply:
         """The failsafe's timeouts, to be checked every turn of the loop: what to broadcast
-        on holding, or on landing (disarmed: STATUSTEXT, EXTENDED_SYS_STATE, HEARTBEAT)."""
+        on holding, or on landing (disarmed: STATUSTEXT, HEARTBEAT, EXTENDED_SYS_STATE; the
+        heartbeat first, so whoever hears it on the ground has heard it disarmed)."""
         transition = self.failsafe.check(now) if self.armed else None
         if transition is None:
             return []
         if not transition.land:
             return _told(transition)
         self.armed = False
-        return _told(transition) + [self.extended_state(), self.heartbeat()]
+        return _told(transition) + [self.heartbeat(), self.extended_state()]
 
     def _resume(self, now: float) -> Reply:
         """An accepted order ends a hold (once the ground station is heard again)."""
