@@ -28,6 +28,9 @@
       <entry value="32" name="FORMATION_STATE_FLAGS_FAILSAFE">
         <description>The vehicle holds its position in failsafe (next_x, next_y equal x, y): no frame from a ground station came for its GCS timeout, or, with a goal from SET_POSITION_TARGET_LOCAL_NED, no setpoint for its setpoint timeout. It resumes with its next order; without a ground station it lands (disarms) after a further delay. Announced by STATUSTEXT.</description>
       </entry>
+      <entry value="64" name="FORMATION_STATE_FLAGS_PAUSED">
+        <description>The vehicle holds its position because its ground station paused it (MAV_CMD_DO_PAUSE_CONTINUE with param1 0; next_x, next_y equal x, y). Orders still change its goal, but it moves again only on MAV_CMD_DO_PAUSE_CONTINUE with param1 1.</description>
+      </entry>
     </enum>
   </enums>
   <messages>

@@ -912,11 +912,11 @@ def test_a_gcs_silent_for_land_after_more_seconds_lands_it():
     vehicle = held_at(3.01)
     assert vehicle.watchdog(13.0) == []
     landed = [wire(m, 1, VEHICLE_COMPID) for m in vehicle.watchdog(13.01)]
-    assert types(landed) == ["STATUSTEXT", "EXTENDED_SYS_STATE", "HEARTBEAT"]
+    assert types(landed) == ["STATUSTEXT", "HEARTBEAT", "EXTENDED_SYS_STATE"]  # disarmed first
     assert told(landed) == [("failsafe: landed", dialect.MAV_SEVERITY_WARNING)]
-    assert landed[1].landed_state == dialect.MAV_LANDED_STATE_ON_GROUND
-    assert not landed[2].base_mode & ARMED_FLAG
-    assert landed[2].system_status == dialect.MAV_STATE_STANDBY
+    assert not landed[1].base_mode & ARMED_FLAG
+    assert landed[1].system_status == dialect.MAV_STATE_STANDBY
+    assert landed[2].landed_state == dialect.MAV_LANDED_STATE_ON_GROUND
     assert not vehicle.armed and vehicle.report()["armed"] is False
 
 
@@ -1192,3 +1192,46 @@ def test_a_sigterm_that_lands_in_the_parser_still_stops_the_vehicle(monkeypatch,
     monkeypatch.undo()
     assert signal.getsignal(signal.SIGTERM) == before
     link.close()
+
+
+# -- the operator's commands ---------------------------------------------------------------------
+
+PAUSE = dialect.MAV_CMD_DO_PAUSE_CONTINUE
+
+
+def test_paused_it_stays_put_until_continued_whatever_it_is_ordered():
+    vehicle = flying()
+    assert ask(vehicle, PAUSE, 0.0) == (ACCEPTED, [])
+    at = tuple(vehicle.position)
+    send(vehicle, follow(1, 0, 100.0, 100.0, phase=2), now=0.1)  # kept, not flown yet
+    state = vehicle.decide(0.2)
+    assert (state.next_x, state.next_y) == at and state.flags & StateFlag.PAUSED
+    assert vehicle.armed and vehicle.failsafe.holding is None
+    assert ask(vehicle, PAUSE, 1.0, now=0.3) == (ACCEPTED, [])
+    assert not vehicle.decide(0.4).flags & StateFlag.PAUSED and moves(vehicle, 0.5)
+    assert vehicle.goal.phase == 2
+
+
+def test_pause_continue_takes_only_0_or_1():
+    vehicle = flying()
+    result, replies = ask(vehicle, PAUSE, 0.5)
+    assert result == dialect.MAV_RESULT_DENIED and not vehicle.paused
+    refusal = ("command refused: pause/continue param1 0.5", dialect.MAV_SEVERITY_WARNING)
+    assert told(replies) == [refusal]
+
+
+def test_told_to_land_it_is_down_and_disarmed_at_once_and_says_so():
+    vehicle = flying()
+    result, replies = ask(vehicle, dialect.MAV_CMD_NAV_LAND)
+    assert result == ACCEPTED and not vehicle.armed
+    assert told(replies) == [("landed", dialect.MAV_SEVERITY_INFO)]
+    beat, landed = (m for m in replies if m.get_type() != "STATUSTEXT")
+    assert not beat.base_mode & ARMED_FLAG
+    assert landed.landed_state == dialect.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_a_forced_disarm_stops_it_in_a_pause_or_a_hold():
+    vehicle = held_at(3.01)
+    vehicle.paused = True
+    assert ask(vehicle, ARM, 0.0, 21196.0, now=3.1) == (ACCEPTED, [])
+    assert not vehicle.armed and not vehicle.paused and vehicle.failsafe.holding is None

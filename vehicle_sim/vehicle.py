@@ -117,6 +117,8 @@ class Vehicle(CommonVehicle):
         self._last_decided = self.last_state
         self.decision_owed = False
         """A FORMATION_TICK asked for this slot's decision and it is not made yet."""
+        self.paused = False
+        """Held where it is by its ground station (MAV_CMD_DO_PAUSE_CONTINUE) until continued."""
         self._handlers |= {
             "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
             "FORMATION_FOLLOW": self._on_follow,
@@ -124,7 +126,11 @@ class Vehicle(CommonVehicle):
             "FORMATION_STATE": self._on_state,
             "FORMATION_CLOCK": self._on_clock,
         }
-        self._commands[dialect.MAV_CMD_DO_SET_MODE] = self._set_mode
+        self._commands |= {
+            dialect.MAV_CMD_DO_SET_MODE: self._set_mode,
+            dialect.MAV_CMD_DO_PAUSE_CONTINUE: self._pause_continue,
+            dialect.MAV_CMD_NAV_LAND: self._land,
+        }
         self._requestable[dialect.MAVLINK_MSG_ID_FORMATION_STATE] = lambda t: self.last_state
 
     @property
@@ -252,9 +258,25 @@ class Vehicle(CommonVehicle):
     # -- commands -----------------------------------------------------------------------------
 
     def _arm(self, arm: bool, now: float) -> tuple[int, Reply]:
+        """Disarming (a GCS's kill switch among them: any param2) also ends a hold or pause."""
         if not arm:
             self.failsafe.disarmed()
+            self.paused = False
         return super()._arm(arm, now)
+
+    def _pause_continue(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """DO_PAUSE_CONTINUE: param1 0 holds it where it is, 1 lets it go on."""
+        if msg.param1 not in (0.0, 1.0):
+            return self._deny(f"pause/continue param1 {msg.param1}")
+        self.paused = msg.param1 == 0.0
+        return ACCEPTED, []
+
+    def _land(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """NAV_LAND: it lands where it is. It flies on the plane, so it is down at once: it
+        disarms and says so."""
+        self._arm(False, now)
+        landed = statustext("landed", dialect.MAV_SEVERITY_INFO)
+        return ACCEPTED, [landed, self.heartbeat(), self.extended_state()]
 
     def _set_mode(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         mode = msg.param2
@@ -297,6 +319,8 @@ class Vehicle(CommonVehicle):
             flags |= StateFlag.REFERENCE_STALE
         if self.failsafe.holding is not None:
             return SlotInputs(flags | StateFlag.FAILSAFE)
+        if self.paused:
+            return SlotInputs(flags | StateFlag.PAUSED)
         if goal is None or not self.armed:
             return SlotInputs(flags)
         return SlotInputs(flags, goal, self._neighbours(now), self._held)

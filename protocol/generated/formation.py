@@ -373,8 +373,10 @@ FORMATION_STATE_FLAGS_PENDING = 16
 enums["FORMATION_STATE_FLAGS"][16] = EnumEntry("FORMATION_STATE_FLAGS_PENDING", """No move is decided for this slot yet (next_x, next_y equal x, y): sent when the vehicle starts and when its goal changes, before its next decision.""")
 FORMATION_STATE_FLAGS_FAILSAFE = 32
 enums["FORMATION_STATE_FLAGS"][32] = EnumEntry("FORMATION_STATE_FLAGS_FAILSAFE", """The vehicle holds its position in failsafe (next_x, next_y equal x, y): no frame from a ground station came for its GCS timeout, or, with a goal from SET_POSITION_TARGET_LOCAL_NED, no setpoint for its setpoint timeout. It resumes with its next order; without a ground station it lands (disarms) after a further delay. Announced by STATUSTEXT.""")
-FORMATION_STATE_FLAGS_ENUM_END = 33
-enums["FORMATION_STATE_FLAGS"][33] = EnumEntry("FORMATION_STATE_FLAGS_ENUM_END", """""")
+FORMATION_STATE_FLAGS_PAUSED = 64
+enums["FORMATION_STATE_FLAGS"][64] = EnumEntry("FORMATION_STATE_FLAGS_PAUSED", """The vehicle holds its position because its ground station paused it (MAV_CMD_DO_PAUSE_CONTINUE with param1 0; next_x, next_y equal x, y). Orders still change its goal, but it moves again only on MAV_CMD_DO_PAUSE_CONTINUE with param1 1.""")
+FORMATION_STATE_FLAGS_ENUM_END = 65
+enums["FORMATION_STATE_FLAGS"][65] = EnumEntry("FORMATION_STATE_FLAGS_ENUM_END", """""")
 
 # HL_FAILURE_FLAG
 enums["HL_FAILURE_FLAG"] = Enum()
