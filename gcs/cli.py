@@ -21,6 +21,7 @@ COMMANDS = {
     "vehicles": "vehicle_sim.fleet_command",
     "gcs": "gcs.commands.gcs",
     "launch": "gcs.commands.launch",
+    "ctl": "gcs.commands.ctl",
 }
 """Each subcommand's module, with `add_parser(subparsers)` and `run(args)`."""
 

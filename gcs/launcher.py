@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs.control.endpoint import Call
 from gcs.planning.scenario import Scenario
 from gcs.sitl import Instance, instance, px4_leftovers
 from gcs.station import PhaseResult, Station, StationConfig
@@ -317,10 +318,15 @@ class Children:
             signal.signal(signal.SIGINT, self._previous_handler)
 
 
-def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list[PhaseResult]:
+def launch(
+    scenario: Scenario,
+    config: LaunchConfig,
+    observer: Observer,
+    serve: Callable[[Call], None] = lambda call: None,
+) -> list[PhaseResult]:
     """Start the vehicles, fly the scenario, stop the vehicles; StationError when the station
     cannot go on, LinkError when it cannot listen, InputError when the vehicles cannot be
-    spread (`spread`)."""
+    spread (`spread`). `serve` is given the station's commands (`Operator.call`)."""
     swarm, shares = config.swarm, config.network_shares
     largest = max(count for _, count in shares)
     frames_per_s = swarm_frame_rate(largest, swarm.slot_rate, config.telemetry_rate)
@@ -352,6 +358,7 @@ def launch(scenario: Scenario, config: LaunchConfig, observer: Observer) -> list
             for one in sitl:
                 children.start([vehicle_id(0, one.sysid)], one.argv, one.folder, one.env)
             station = Station(networks, config.station, observer, check=children.check)
+            serve(station.operator.call)
             return station.run(scenario)
         finally:
             children.stop()

@@ -54,6 +54,18 @@ def parse_endpoint(text: str) -> Endpoint:
     return Endpoint(cast(Mode, mode), host, port)
 
 
+def parse_host_port(text: str) -> tuple[str, int]:
+    """HOST:PORT ([HOST]:PORT for IPv6) as (host, port); port 0 means any free port."""
+    host, colon, port = text.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not colon or not host:
+        raise AddressError(f"expected HOST:PORT, got {text!r}")
+    if not (port.isascii() and port.isdigit()) or int(port) > 65535:
+        raise AddressError(f"expected a port from 0 to 65535, got {port!r}")
+    return host, int(port)
+
+
 def resolve(endpoint: Endpoint) -> tuple[socket.AddressFamily, SockAddr]:
     """Resolve an endpoint's host to an address family and socket address, IPv4 first."""
     try:

@@ -27,6 +27,8 @@ STREAMS_HZ = {
 """The telemetry a station asks of a stock autopilot, which may stream nothing unasked
 (ArduCopter, measured), and how often; 0: not at all (PX4 streams these at 50 Hz each unasked,
 measured: 290 frames a second a vehicle in all)."""
+FORCE_DISARM = 21196.0
+"""MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight (MAVLink's emergency motor stop)."""
 STATUSTEXT_BYTES = 50
 """STATUSTEXT.text holds at most this many bytes."""
 
@@ -130,6 +132,12 @@ def message_interval(target_system: int, msgid: int, hz: float) -> MAVLinkMessag
     """MAV_CMD_SET_MESSAGE_INTERVAL: stream message msgid at hz (0: stop it)."""
     interval_us = 1e6 / hz if hz else -1.0
     return command_long(target_system, dialect.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us)
+
+
+def result_name(result: int) -> str:
+    """A MAV_RESULT as people read it (its number if it is none the dialect knows)."""
+    names = dialect.enums["MAV_RESULT"]
+    return names[result].name if result in names else str(result)
 
 
 def command_long(target_system: int, command: int, *params: float) -> MAVLinkMessage:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 from gcs.cli import main
+from gcs.station.observer import EventKind, NullObserver
 from protocol.link import Link, Received
 from protocol.mavlink import MAVLinkMessage, dialect
 
@@ -150,6 +151,22 @@ def gcs_port(gcs: Child) -> int:
     """The port a `formation gcs --listen udpin:127.0.0.1:0` child announced."""
     line = gcs.stderr.wait(lambda s: "listening on" in s)
     return int(line.rsplit(":", 1)[1])
+
+
+class Events(NullObserver):
+    """An in-process station's observer that keeps every event (read from any thread)."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[float, EventKind, dict]] = []
+        self._lock = threading.Lock()
+
+    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
+        with self._lock:
+            self.events.append((time_s, kind, data))
+
+    def of(self, kind: EventKind) -> list[dict]:
+        with self._lock:
+            return [data for _, k, data in self.events if k == kind]
 
 
 def vehicle_args(sysid: int, port: int, *extra: str) -> list[str]:

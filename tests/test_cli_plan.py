@@ -64,7 +64,7 @@ def test_plan_with_positions_file_and_plot(tmp_path):
         (["--mode", "leader", "--leader", "99"], "leader must be a robot index"),
         (["--positions", "/nonexistent/start.csv"], "cannot read"),
         (["--center", "1,nan"], "finite"),
-        (["--formation", "hexagon"], "cannot read hexagon"),
+        (["--formation", "hexagon"], "unknown shape 'hexagon': one of square"),
         (
             ["--formation", "circle", "--vehicles", "100000000"],
             "--vehicles 100000000: the largest swarm planned is 10000 vehicles",

@@ -164,7 +164,8 @@ def test_the_layout_shows_what_the_live_view_serves():
     panels = layout["configById"]
     assert sorted(panel_ids(layout["layout"])) == sorted(panels)
     kinds = {panel_id.split("!")[0] for panel_id in panels}
-    assert kinds == {"3D", "Plot", "RosOut", "map"}
+    # the CallService panels: test_live_services.py
+    assert kinds == {"3D", "CallService", "Plot", "RosOut", "map"}
     # The Map panel shows every foxglove.LocationFix topic, each in its own colour; these are
     # the fields of its config (foxglove/studio, panels/Map/config.ts).
     assert panels["map!swarm"].keys() <= {

@@ -171,7 +171,7 @@ def test_a_scenario_step_names_its_tree(tmp_path):
 @pytest.mark.parametrize(
     ("steps", "vehicles", "problem"),
     [
-        ([{"formation": "circle"}, {"formation": "hexagon"}], 15, "step 2: cannot read hexagon"),
+        ([{"formation": "circle"}, {"formation": "hexagon"}], 15, "step 2: unknown shape"),
         ([{"formation": "line"}, {"formation": "square"}], 3, "step 2: a square needs at least 4"),
         (
             [{"formation": "line", "mode": "leader", "leader": 15}],

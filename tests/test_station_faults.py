@@ -7,6 +7,7 @@ import threading
 
 import numpy as np
 import pytest
+from harness import Events
 
 from gcs.planning import formations
 from gcs.planning.modes import Mode, PhaseKind
@@ -23,7 +24,7 @@ from gcs.station.membership import (
     orders_without,
     phase_without,
 )
-from gcs.station.observer import EventKind, NullObserver
+from gcs.station.observer import EventKind
 from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.paper import random_start
 from vehicle_sim.vehicle import VehicleConfig
@@ -100,21 +101,18 @@ def test_a_flapping_vehicle_waits_twice_as_long_each_time_it_is_lost_up_to_a_bou
 # -- whole stations, vehicles on threads --------------------------------------------------------
 
 
-class Events(NullObserver):
+class Silencing(Events):
     """Keeps every event; silences `running` (its vehicles) when phase `silence_at` starts."""
 
     def __init__(self, running: threading.Event | None = None, silence_at: int = 1) -> None:
-        self.events: list[tuple[float, EventKind, dict]] = []
+        super().__init__()
         self.running = running
         self.silence_at = silence_at
 
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
-        self.events.append((time_s, kind, data))
+        super().event(time_s, kind, data)
         if kind == EventKind.PHASE_STARTED and data["phase"] == self.silence_at and self.running:
             self.running.clear()
-
-    def of(self, kind: EventKind) -> list[dict]:
-        return [data for _, k, data in self.events if k == kind]
 
 
 def configs(n: int, seed: int = 5, **options) -> list[VehicleConfig]:
@@ -132,7 +130,7 @@ def fly(fleet, hub, scenario, n, doomed=(), on_loss=LossPolicy.REPLAN, **config)
     everyone = configs(n)
     fleet([c for c in everyone if c.sysid not in doomed], hub.port)
     fleet([c for c in everyone if c.sysid in doomed], hub.port, running=running)
-    events = Events(running)
+    events = Silencing(running)
     settings = dict(slot_rate=RATE, lost_after_s=0.5, wait_s=30.0, on_loss=on_loss) | config
     station = Station(hub, StationConfig(n, **settings), events)
     return station, station.run(scenario), events

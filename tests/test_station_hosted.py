@@ -10,7 +10,7 @@ import time
 from collections import Counter
 
 import numpy as np
-from harness import from_system
+from harness import Events, from_system
 
 from gcs.evaluation.batch_simulator import simulate_scenario
 from gcs.evaluation.report import SimParams
@@ -214,17 +214,6 @@ def plain(sysid: int, start, **options) -> PlainConfig:
     )
 
 
-class Events(NullObserver):
-    def __init__(self) -> None:
-        self.events: list[tuple[EventKind, dict]] = []
-
-    def event(self, time_s: float, kind: EventKind, data: dict) -> None:
-        self.events.append((kind, data))
-
-    def of(self, kind: EventKind) -> list[dict]:
-        return [data for k, data in self.events if k == kind]
-
-
 def test_plain_vehicles_alone_in_lockstep_end_where_the_batch_simulator_ends(fleet, hub):
     n, seed, rule = 4, 4, RuleParams(sigma=1.5, u_max=4.5)
     start = float32_start(n, seed)
@@ -318,7 +307,7 @@ def test_a_stock_autopilot_that_refuses_or_never_answers_is_left_out_and_the_res
             thread.join(timeout=5)
             link.close()
     assert result.vehicles == 2 and result.report.reached
-    assert station.left_out == {
+    assert station.roster.left_out == {
         3: "arming refused (MAV_RESULT_DENIED)",
         4: "not ready within 5 s: waiting for the setpoint mode",
     }

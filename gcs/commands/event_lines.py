@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from typing import TextIO
 
 from gcs.station.observer import EventKind, NullObserver
@@ -68,15 +69,18 @@ class ProgressLines(NullObserver):
             self._said[said] = time_s
             return f"vehicle {name}: {data['text']}"
         if kind == EventKind.REPLANNED:
+            gone = {"lost": [k for k in data["lost"] if k not in data["left"]]}
             changes = [
-                f"{what} {', '.join(map(vehicle_name, data[what]))}"
-                for what in ("lost", "admitted")
-                if data[what]
+                f"{what} {', '.join(map(vehicle_name, keys))}"
+                for what, keys in (gone | {k: data[k] for k in ("left", "admitted")}).items()
+                if keys
             ]
             how = "flying on with empty slots" if data["hole"] else "planning again"
             return f"{', '.join(changes)}: {how} for {data['vehicles']} vehicles"
         if kind == EventKind.SLOT_RATE:
             return data["text"]
+        if kind == EventKind.COMMAND_ANSWERED:
+            return f"operator ({data['sender']}): {data['command']}: {_answered(data)}"
         if kind == EventKind.PHASE_STARTED:
             return f"phase {data['phase']} ({data['name']}) started"
         if kind == EventKind.PHASE_FINISHED:
@@ -88,3 +92,14 @@ class ProgressLines(NullObserver):
                 f"{data['wall_s']:.1f} s, {data['collisions']} collisions"
             )
         return None
+
+
+def _answered(data: dict) -> str:
+    """What the vehicles answered an operator's command, in a few words."""
+    if data["error"]:
+        return f"not taken: {data['error']}"
+    results = data["results"]
+    counts = Counter(answer["result"] for answer in results.values())
+    said = ", ".join(f"{count} {result}" for result, count in sorted(counts.items())) or "done"
+    reasons = sorted({a["reason"] for a in results.values() if "reason" in a})
+    return said + (f" ({'; '.join(reasons)})" if reasons else "")

@@ -10,6 +10,7 @@ import sys
 
 from gcs.commands.event_lines import EventLines, ProgressLines
 from gcs.commands.results import results_json, results_table
+from gcs.control.options import add_control_options, open_control, serve_operator
 from gcs.live.options import add_live_option, live_observer
 from gcs.options import (
     SHAPE_OR_FILE,
@@ -24,6 +25,7 @@ from gcs.options import (
 from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
+from gcs.station.agenda import check_commands
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
 from gcs.station.pilots.handshake import (
@@ -113,6 +115,7 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     add_process_options(parser)
     add_sim_options(parser, batch=False)
     add_live_option(parser)
+    add_control_options(parser)
 
 
 def station_config(
@@ -148,6 +151,8 @@ def station_config(
         origin=swarm.origin,
         altitude=args.altitude,
         ready_timeout_s=args.ready_timeout,
+        groups=dict(args.group),
+        wait_for_operator=args.wait_for_operator,
     )
 
 
@@ -162,6 +167,7 @@ def named_scenario(name: str | None, vehicles: int | None) -> Scenario:
     if (name or "paper") == "paper":
         return paper_scenario(vehicle_count(vehicles, paper.VEHICLES))
     scenario = scenario_named(name)
+    check_commands(scenario)
     return dataclasses.replace(scenario, vehicles=vehicle_count(vehicles, scenario.vehicles))
 
 
@@ -261,10 +267,12 @@ def run(args: argparse.Namespace) -> int:
         granted = link.receive_buffer_bytes
         print(f"formation gcs: {named}receive buffer {granted} bytes", file=sys.stderr)
         print(f"formation gcs: {named}listening on {addresses[-1]}", file=sys.stderr, flush=True)
+    control = open_control(args)
     recorder = open_recorder(args, swarm, " ".join(addresses))
     shown = EventLines(sys.stderr) if args.events else ProgressLines(sys.stderr, "formation gcs")
     observer = observers(recorder, live, shown)
     station = Station(networks, config, observer)
+    serve_operator(station.operator.call, control, live, "gcs")
     try:
         results = station.run(scenario)
     except StationError as exc:
@@ -272,6 +280,8 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         print(f"formation gcs: link {json.dumps(station.summary())}", file=sys.stderr, flush=True)
+        if control is not None:
+            control.close()
         observer.close()
         networks.close()
     print_results(results, args.json, recorder)

@@ -17,6 +17,8 @@ from gcs.commands.gcs import (
     print_results,
     station_config,
 )
+from gcs.control.endpoint import Call
+from gcs.control.options import open_control, serve_operator
 from gcs.launcher import GATHER_TIMEOUT_S, LaunchConfig, launch
 from gcs.live.options import live_observer
 from gcs.sitl import find_binaries, parse_sitl, sitl_slot_rate
@@ -100,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         sitl=sitl,
         sitl_binaries=find_binaries([kind for kind, _ in sitl], args.sitl_dir),
     )
+    control = open_control(args)
     live = live_observer(args)
     recorder = open_recorder(args, swarm, "udpin:127.0.0.1 (launcher)")
     observer = observers(recorder, live, ProgressLines(sys.stderr, "formation launch"))
@@ -108,14 +111,20 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+
+    def serve(call: Call) -> None:
+        serve_operator(call, control, live, "launch")
+
     try:
-        results = launch(scenario, config, observer)
+        results = launch(scenario, config, observer, serve)
     except LinkError as exc:
         raise InputError(str(exc)) from None
     except StationError as exc:
         print(f"formation launch: error: {exc}", file=sys.stderr)
         return 1
     finally:
+        if control is not None:
+            control.close()
         observer.close()
     print_results(results, args.json, recorder)
     return 0

@@ -254,9 +254,10 @@ def simulate_conversion(
 def simulate_scenario(
     start, scenario: Scenario, params: SimParams | None = None, seed: int = 0
 ) -> list[PhaseRun]:
-    """Fly every step of a scenario in turn, each from where the last one ended."""
+    """Fly every conversion of a scenario in turn, each from where the last one ended (its
+    operator's commands and waits are the station's)."""
     positions, slot, runs, received = np.asarray(start, dtype=float), 0, [], None
-    for step_ in scenario.steps:
+    for step_ in scenario.conversions:
         formation = scenario.formation(step_)
         center = None if step_.center is None else np.array(step_.center)
         new = simulate_conversion(

@@ -8,6 +8,8 @@ import sys
 from typing import TYPE_CHECKING
 
 from gcs.station.observer import NullObserver, Observer
+from protocol.address import parse_host_port
+from protocol.errors import AddressError
 from protocol.geodetic import DEFAULT_ORIGIN
 
 if TYPE_CHECKING:
@@ -20,15 +22,11 @@ DEFAULT_PORT = 8765
 
 
 def live_address(text: str) -> tuple[str, int]:
-    """HOST:PORT ([HOST]:PORT for IPv6) as (host, port); port 0 means any free port."""
-    host, colon, port = text.rpartition(":")
-    if host.startswith("[") and host.endswith("]"):
-        host = host[1:-1]
-    if not colon or not host:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    if not (port.isascii() and port.isdigit()) or int(port) > 65535:
-        raise argparse.ArgumentTypeError(f"expected a port from 0 to 65535, got {port!r}")
-    return host, int(port)
+    """HOST:PORT as (host, port), for argparse (`protocol.address.parse_host_port`)."""
+    try:
+        return parse_host_port(text)
+    except AddressError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_live_option(parser: argparse.ArgumentParser) -> None:

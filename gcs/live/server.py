@@ -6,7 +6,8 @@ frames, each system's decoded messages, events and their log lines, the scene as
 3D panel and as each vehicle's location for the map. Serving costs the station little: a
 message is encoded only for a channel a client subscribes to (Foxglove subscribes to what its
 panels show), so a frame is decoded only if its decoded channel is watched, and the SDK sends
-from threads of its own."""
+from threads of its own. Once the station is up, it offers the operator's commands as services
+(offer_commands, services.py), for Foxglove's Service Call panels."""
 
 from __future__ import annotations
 
@@ -17,8 +18,9 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 
 import foxglove
-from foxglove.websocket import ServerListener
+from foxglove.websocket import Capability, ServerListener
 
+from gcs.live.services import ENCODING, Call, command_services
 from gcs.recording import schemas
 from gcs.recording.channels import (
     SCHEMAS,
@@ -105,6 +107,8 @@ class LiveView:
                 port=port,
                 context=self._context,
                 server_listener=self._subscriptions,
+                capabilities=[Capability.Services],  # services can only be added if it has it
+                supported_encodings=[ENCODING],  # Foxglove calls services only in one of these
             )
         except RuntimeError as exc:
             reason = _reason(exc)
@@ -123,6 +127,11 @@ class LiveView:
             return self._subscriptions.changed.wait_for(
                 lambda: self._subscriptions.count >= count, timeout
             )
+
+    def offer_commands(self, call: Call, names: Iterable[str]) -> None:
+        """Offer each command as a service, /formation/<name> (services.py), answered by call;
+        once, while the server runs (clients already connected are told of them)."""
+        self._server.add_services(command_services(call, names))
 
     # -- the station's Observer ----------------------------------------------------------------
 

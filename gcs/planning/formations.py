@@ -221,6 +221,8 @@ def make(shape: str, n: int, area: float) -> Formation:
     """A named shape with n slots of the given area, or slots from a file (then n must match)."""
     if shape in SHAPES:
         return SHAPES[shape](n, area)
+    if not Path(shape).suffix and not Path(shape).exists():
+        raise InputError(f"unknown shape {shape!r}: one of {', '.join(SHAPES)}, or a slots file")
     formation = load(shape)
     if formation.size != n:
         raise InputError(

@@ -15,9 +15,10 @@ MODES = tuple(Mode)
 
 
 class PhaseKind(StrEnum):
-    """What a phase does: move together toward a far center, or form with a leader or around a
-    center."""
+    """What a phase does: move together toward a far center, form with a leader or around a
+    center, or (the operator's) take every vehicle back to its home."""
 
     APPROACH = "approach"
     LEADER = "leader"
     CENTER = "center"
+    RETURN = "return"

@@ -73,6 +73,13 @@ def approached(phase: Phase, positions: np.ndarray, tolerance: float) -> bool:
     return float(np.hypot(*offset)) <= tolerance
 
 
+def return_phase(positions: np.ndarray, homes: np.ndarray) -> Phase:
+    """Every robot back to its home, a fixed goal each (the operator's return): flown by the
+    follower rule like any phase, so collision-free; its cost the squared distances."""
+    cost = float(np.sum((homes - positions) ** 2))
+    return Phase("return home", PhaseKind.RETURN, homes, cost)
+
+
 def form_phase(
     positions: np.ndarray,
     formation: Formation,

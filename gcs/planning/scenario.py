@@ -1,4 +1,5 @@
-"""Scenarios: a sequence of conversions flown one after another (paper section VIII.A)."""
+"""Scenarios: a sequence of conversions flown one after another (paper section VIII.A), and,
+for the station, the operator's commands and waits between them."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from vehicle_sim import paper
 @dataclass(frozen=True)
 class Step:
     """One conversion: to `formation` (a shape name or slots file) in `mode`; in leader mode
-    the followers follow `tree`."""
+    the followers follow `tree`; area: the formation's (None: the scenario's)."""
 
     formation: str
     mode: Mode = Mode.CENTER
@@ -27,6 +28,25 @@ class Step:
     leader: int | None = None
     d0: float | None = None
     tree: formations.Tree = formations.Tree.STAR
+    area: float | None = None
+
+
+@dataclass(frozen=True)
+class Command:
+    """An operator's command given by the scenario, as its request reads (`gcs.control.requests`
+    checks it; the batch simulator flies only the conversions)."""
+
+    request: dict
+
+
+@dataclass(frozen=True)
+class Wait:
+    """The scenario waits this long, the swarm as it is, before its next step."""
+
+    seconds: float
+
+
+Item = Step | Command | Wait
 
 
 @dataclass(frozen=True)
@@ -38,10 +58,16 @@ class Scenario:
     name: str
     vehicles: int
     area: float
-    steps: tuple[Step, ...]
+    steps: tuple[Item, ...]
+
+    @property
+    def conversions(self) -> tuple[Step, ...]:
+        return tuple(step for step in self.steps if isinstance(step, Step))
 
     def __post_init__(self) -> None:
         for number, step in enumerate(self.steps, 1):
+            if not isinstance(step, Step):
+                continue
             where = f"scenario {self.name} step {number}"
             try:
                 self.formation(step)
@@ -54,11 +80,12 @@ class Scenario:
                 )
 
     def formation(self, step: Step) -> formations.Formation:
-        return formations.make(step.formation, self.vehicles, self.area)
+        return formations.make(step.formation, self.vehicles, step.area or self.area)
 
     def with_tree(self, tree: formations.Tree) -> Scenario:
         """The same steps, their leader-mode followers following `tree`."""
-        return replace(self, steps=tuple(replace(step, tree=tree) for step in self.steps))
+        steps = (replace(s, tree=tree) if isinstance(s, Step) else s for s in self.steps)
+        return replace(self, steps=tuple(steps))
 
 
 def phases_of(
@@ -99,9 +126,21 @@ def paper_scenario(n: int = paper.VEHICLES) -> Scenario:
 PAPER = paper_scenario()
 
 
+def _item(entry: object, where: str) -> Item:
+    """A step: a conversion, {"command": ...} (an operator's command) or {"wait": seconds}."""
+    if isinstance(entry, dict) and isinstance(entry.get("command"), str):
+        return Command(entry)
+    if isinstance(entry, dict) and "wait" in entry:
+        seconds = entry["wait"]
+        if set(entry) != {"wait"} or not isinstance(seconds, (int, float)) or not seconds > 0:
+            raise InputError(f'{where}: a wait is {{"wait": SECONDS}}, a number > 0')
+        return Wait(float(seconds))
+    return _step(entry, where)
+
+
 def _step(entry: dict, where: str) -> Step:
     if not isinstance(entry, dict) or "formation" not in entry:
-        raise InputError(f"{where}: every step needs a 'formation'")
+        raise InputError(f"{where}: every step needs a 'formation', a 'command' or a 'wait'")
     unknown = set(entry) - {"formation", "mode", "center", "leader", "d0", "tree"}
     if unknown:
         raise InputError(f"{where}: unknown step keys {sorted(unknown)}")
@@ -123,7 +162,8 @@ def _step(entry: dict, where: str) -> Step:
 
 def load_scenario(path: str | Path) -> Scenario:
     """A scenario from JSON: {"vehicles": N, "area": S, "steps": [{"formation": ..., "mode": ...,
-    "center": [x, y], "leader": i, "d0": d, "tree": "star" or "paper"}, ...]}."""
+    "center": [x, y], "leader": i, "d0": d, "tree": "star" or "paper"}, {"command": "hold", ...},
+    {"wait": 10}, ...]} (docs/processes.md#the-operators-commands)."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -134,8 +174,10 @@ def load_scenario(path: str | Path) -> Scenario:
     if not isinstance(data, dict) or not isinstance(data.get("steps"), list) or not data["steps"]:
         raise InputError(f"{path.name}: a scenario needs a non-empty 'steps' list")
     steps = tuple(
-        _step(entry, f"{path.name} step {i + 1}") for i, entry in enumerate(data["steps"])
+        _item(entry, f"{path.name} step {i + 1}") for i, entry in enumerate(data["steps"])
     )
+    if not any(isinstance(step, Step) for step in steps):
+        raise InputError(f"{path.name}: a scenario needs at least one formation step")
     vehicles, area = data.get("vehicles", PAPER.vehicles), data.get("area", PAPER.area)
     if not isinstance(vehicles, int) or vehicles < 2:
         raise InputError(f"{path.name}: vehicles must be an integer >= 2")

@@ -24,7 +24,8 @@ class StationConfig:
     it); seed: the run's, for the sensing noise of the vehicles whose rule it hosts; altitude:
     the stock autopilots' flight altitude above their homes; ready_timeout_s: a stock autopilot
     not flying at it this long after it was found is left out, and one not landed this long
-    after the end of the run is given up."""
+    after the end of the run is given up; groups: vehicle ids by name, for the operator's
+    commands; wait_for_operator: fly nothing until the operator's `start`."""
 
     vehicles: int
     sim: SimParams = field(default_factory=SimParams)
@@ -40,6 +41,8 @@ class StationConfig:
     seed: int = 0
     altitude: float = FLIGHT_ALTITUDE_M
     ready_timeout_s: float = READY_TIMEOUT_S
+    groups: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    wait_for_operator: bool = False
 
     @property
     def order_period_s(self) -> float:

@@ -106,7 +106,8 @@ class VehicleStatus(Event):
 
 @dataclass(frozen=True)
 class Replanned(Event):
-    """after_s: since the first loss or admission that changed the swarm."""
+    """lost: the members gone, silent or `left` (refused, landed or stopped by the operator);
+    after_s: since the first loss or admission that changed the swarm."""
 
     event_kind = EventKind.REPLANNED
     lost: list[VehicleId]
@@ -115,6 +116,7 @@ class Replanned(Event):
     vehicles: int
     hole: bool
     after_s: float
+    left: list[VehicleId]
 
 
 @dataclass(frozen=True)
@@ -158,6 +160,25 @@ class RefusedInput(Event):
     reason: str
     vehicle: VehicleId
     """Who sent it (it may be no vehicle the station knows)."""
+
+
+@dataclass(frozen=True)
+class CommandReceived(Event):
+    event_kind = EventKind.COMMAND_RECEIVED
+    sender: str
+    request: object
+
+
+@dataclass(frozen=True)
+class CommandAnswered(Event):
+    """results: each vehicle's answer by name; error: why the request was not taken."""
+
+    event_kind = EventKind.COMMAND_ANSWERED
+    sender: str
+    command: str
+    ok: bool
+    results: dict
+    error: str | None = None
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ from protocol.mavlink import MAVLinkMessage, vehicle_id
 
 class Inbox:
     """The station's: `slots` is its clock (which relays states), `flight()` the phase being
-    flown (None: none), `event` tells its observer, `clock` its time."""
+    flown (None: none), `event` tells its observer, `clock` its time, `acknowledged` its
+    operator's (every COMMAND_ACK)."""
 
     def __init__(
         self,
@@ -30,9 +31,11 @@ class Inbox:
         flight: Callable[[], Flight | None],
         event: Callable[[Event], None],
         clock: Callable[[], float],
+        acknowledged: Callable[[Tracked, MAVLinkMessage], None],
     ) -> None:
         self.swarm, self.pilots, self.roster, self._slots = swarm, pilots, roster, slots
         self._flight, self._event, self._clock = flight, event, clock
+        self._acknowledged = acknowledged
         self.refused: Counter[str] = Counter()
 
     def frame(self, received: Received) -> None:
@@ -52,6 +55,8 @@ class Inbox:
         self.pilots.of(vehicle.id).heard(vehicle, msg, self._clock())
         if msg.get_type() == "FORMATION_STATE":
             self._state(vehicle, msg)
+        elif msg.get_type() == "COMMAND_ACK":
+            self._acknowledged(vehicle, msg)
 
     def take(self, states: list[Taken]) -> None:
         """States the pilots made for their vehicles (hosted models'), taken as received."""

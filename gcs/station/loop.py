@@ -1,32 +1,30 @@
-"""The ground station process: discovers the vehicles, plans every phase of a scenario from the
-positions they report, sends the orders, relays each vehicle's FORMATION_STATE to the vehicles
-that sense it, and tallies each phase's figures.
+"""The ground station process: discovers the vehicles, plans every phase of its agenda (the
+scenario, as the operator changes it) from the positions they report, sends the orders, relays
+each vehicle's FORMATION_STATE to the vehicles that sense it, and tallies each phase's figures.
 
-Vehicles come and go: a flying vehicle lost (silent for lost_after_s) ends the phase being
-flown, which is planned again for the vehicles left (or flown on with its slot empty, or the run
-ends: `LossPolicy`); a vehicle that joins or comes back is admitted after admit_after_s of steady
-frames with a fresh state, and included by the next plan.
+Vehicles come and go (docs/faults.md): a loss ends the phase flown, planned again for those
+left (`LossPolicy`); a vehicle that joins or comes back is included by the next plan.
 
 Its parts: the roster (who flies), the pilots (what is done for a vehicle of each kind), the
-inbox (what each frame received does), the relay (who hears whom), the clock (lockstep or real
-time), the flight (the phase being flown) and the phase-end judge the batch simulator shares
+inbox (each frame received), the relay (who hears whom), the clock (lockstep or real time), the
+agenda and planner (what is flown next), the operator (its commands), the flight (the phase
+flown), its order stream, and the phase-end judge the batch simulator shares
 (`gcs.evaluation.phase_end`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 
 from gcs.evaluation.neighbours import sensing_radius
 from gcs.evaluation.phase_end import PhaseEnd
-from gcs.planning import formations
 from gcs.planning.orders import goals, orders_for
-from gcs.planning.scenario import Scenario, Step, phases_of
+from gcs.planning.scenario import Command, Scenario, Wait
+from gcs.station.agenda import Agenda, Item, check_commands
 from gcs.station.beacon import Beacon
 from gcs.station.clocks import POLL_S, Lockstep, RealTime
 from gcs.station.config import StationConfig
@@ -41,9 +39,11 @@ from gcs.station.events import (
 from gcs.station.flight import Flight, PhaseResult
 from gcs.station.inbox import Inbox
 from gcs.station.membership import minimum_vehicles
-from gcs.station.messages import is_follow
 from gcs.station.observer import NullObserver, Observer
+from gcs.station.operator import Operator
+from gcs.station.order_stream import OrderStream
 from gcs.station.pilots import Briefing, Pilots, recognise
+from gcs.station.planner import Planner
 from gcs.station.relay import Relay
 from gcs.station.roster import Planned, Roster, StationError
 from gcs.station.swarm import Swarm
@@ -55,9 +55,9 @@ from protocol.timers import Timer
 
 __all__ = ["PhaseResult", "Station", "StationConfig", "StationError"]
 
-DEAF_GRACE_S = 0.5
-"""A turn may keep the station from its sockets this long and count as listening; longer, the
-time is not counted as the vehicles' silence (docs/faults.md)."""
+OPERATOR_EVERY = 256
+"""The operator's requests are taken between this many frames of a turn, too: at 1000 vehicles
+a turn may handle tens of thousands (measured: requests waited 1.5 to 10 s for the turn's end)."""
 ROUNDS_S = 0.05
 """The rounds over every vehicle (orders to re-send, requests to repeat) are made at most this
 often: at 1000 vehicles, on every turn of a busy loop they took a tenth of its time."""
@@ -87,13 +87,12 @@ class Station:
         self._check = check
         self._rounds = Timer(self.now())
         self._listened_s = self.now()
-        """Until when the station's silence was accounted for (`_not_listened`)."""
+        """Until when the station's silence was accounted for (`Swarm.not_listened`)."""
         self._flight: Flight | None = None
         self._flying = threading.Lock()
         """Held while the phase flown changes, and while the beacon streams its setpoints: a
         setpoint of the phase just ended must not follow the new phase's."""
         self._phase_number = 0
-        self._scenario: Scenario | None = None
         briefing = Briefing(
             config.sim,
             config.seed,
@@ -115,6 +114,10 @@ class Station:
             lambda: [heartbeat(dialect.MAV_TYPE_GCS), *self.clock.beat_messages()],
             keep=self._keep_setpoints,
         )
+        self.agenda = Agenda(started=not config.wait_for_operator)
+        self.operator = Operator(
+            self.swarm, self.roster, self.pilots, self.agenda, config.groups, self.tell, self.now
+        )
         self.inbox = Inbox(
             self.swarm,
             self.pilots,
@@ -123,6 +126,11 @@ class Station:
             lambda: self._flight,
             self.tell,
             self.now,
+            self.operator.acknowledged,
+        )
+        self.planner = Planner(self.roster, self.agenda, self.reported)
+        self.orders = OrderStream(
+            self.swarm, self.roster, self.pilots, config.order_period_s, self.inbox.take, self.now
         )
 
     @property
@@ -130,26 +138,26 @@ class Station:
         """The swarm's vehicles by id: robot i of the plan flown is members[i]."""
         return self.roster.members
 
-    @property
-    def left_out(self) -> dict[VehicleId, str]:
-        """Stock autopilots that refused arming or their mode (or never answered), and why."""
-        return self.roster.left_out
-
     # -- the run ------------------------------------------------------------------------------
 
     def run(self, scenario: Scenario) -> list[PhaseResult]:
-        """Gather the vehicles, then fly every phase of the scenario with whoever is there; the
-        link's counters are the last event."""
-        self._scenario = scenario
+        """Gather the vehicles, then fly every phase of the scenario with whoever is there, as
+        the operator changes it (`agenda`); the link's counters are the last event."""
+        check_commands(scenario)
+        self.agenda.load(scenario.steps, scenario.area)
         self.roster.minimum = self.config.min_vehicles or minimum_vehicles(scenario)
         self.beacon.start()
         try:
             self._gather()
             results = []
-            for step in scenario.steps:
-                results += self._fly_step(step)
-            self._land()
+            self.wait(lambda: not self.agenda.waiting)
+            while (item := self.agenda.next_item()) is not None:
+                results += self._fly_item(item)
+                self.wait(lambda: not self.agenda.waiting)
+            self._land(everyone=self.agenda.land_all)
+            self.wait(self.operator.answered)  # the vehicles' answers to the last commands
         finally:
+            self.operator.close()
             self.beacon.stop()
             self._flight = None
             self.tell(LinkSummary(self.summary()))
@@ -179,52 +187,54 @@ class Station:
         self._phase_number = max(state.phase for state in states)
         self.slot = self.clock.first_slot(states)
 
-    def _land(self) -> None:
-        """The run is over: land the stock autopilots flying, and wait until they are down and
-        disarmed (one not down within config.ready_timeout_s is given up)."""
-        hosted = [key for key in self.roster.flying() if key in self.pilots.adopted]
-        if not hosted:
+    def _land(self, everyone: bool) -> None:
+        """The run is over: land the stock autopilots flying (every vehicle, after a return
+        home), and wait until they are down and disarmed (or config.ready_timeout_s)."""
+        keys = [key for key in self.roster.flying() if everyone or key in self.pilots.adopted]
+        if not keys:
             return
-        began = self.now()
-        self.pilots.land(hosted, began)  # the others keep the last phase's orders meanwhile
-        self.wait(lambda: all(self.pilots.landed(key) for key in hosted))
-        landed = [key for key in hosted if not self.swarm.vehicles[key].armed]
-        not_landed = [key for key in hosted if key not in landed]
-        self.tell(Landed(landed, not_landed, self.now() - began))
+        began, timeout = self.now(), self.config.ready_timeout_s
+        self.pilots.land(keys, began)  # the others keep the last phase's orders meanwhile
+        self.wait(lambda: self.now() - began > timeout or all(map(self.pilots.landed, keys)))
+        landed = [key for key in keys if not self.swarm.vehicles[key].armed]
+        self.tell(Landed(landed, [k for k in keys if k not in landed], self.now() - began))
 
     def reported(self) -> np.ndarray:
         """The members' positions as they report them."""
         return self.swarm.positions(self.members)
 
-    def _fly_step(self, step: Step) -> list[PhaseResult]:
-        """Fly one conversion; when vehicles are lost or admitted, its phases not yet flown are
-        planned again for the new swarm (the current one first, unless the policy leaves a
-        hole)."""
+    def _fly_item(self, item: Item) -> list[PhaseResult]:
+        """Fly one conversion (or the return home); when vehicles are lost or admitted, its
+        phases not yet flown are planned again for the new swarm (the current one first, unless
+        the policy leaves a hole). The operator's commands may end it early. A command the
+        scenario gives is the operator's; a wait, the swarm as it is."""
+        if isinstance(item, Command):
+            self.operator.give(item.request, "scenario", self.now())
+            return []
+        if isinstance(item, Wait):
+            until = self.now() + item.seconds
+            self.wait(lambda: self.now() >= until or self.agenda.interrupted is not None)
+            return []
         results: list[PhaseResult] = []
         done: set[str] = set()
-        leader = None if step.leader is None else self.members[step.leader]
-        phases = self._phases(step, leader, done)
+        leader = self.planner.leader(item)
+        phases = self.planner.phases(item, leader, done)
         planned = next(phases, None)
         while planned is not None:
             result = self._fly(planned)
             results.append(result)
             if not result.interrupted:
                 done.add(planned.phase.kind)
+            if self.agenda.interrupted == "abort":
+                break  # the swarm is not planned for again: it may be too small to fly
             flown = self._flight.orders
             changed, holed = self.roster.change(planned, result.interrupted, flown)
+            if self.agenda.interrupted:
+                break
             if changed:
-                phases = self._phases(step, leader, done)
+                phases = self.planner.phases(item, leader, done)
             planned = holed or next(phases, None)
         return results
-
-    def _phases(self, step: Step, leader: VehicleId | None, done: set[str]) -> Iterator[Planned]:
-        """The step's phases not done yet, planned for the swarm as it is when the first is
-        asked for; the operator's leader (a vehicle id) leads while it flies."""
-        formation = formations.make(step.formation, len(self.members), self._scenario.area)
-        index = self.roster.robot.get(leader)
-        for phase in phases_of(dataclasses.replace(step, leader=index), formation, self.reported):
-            if phase.kind not in done:
-                yield Planned(phase, formation)
 
     def _fly(self, planned: Planned) -> PhaseResult:
         began, phase = self.now(), planned.phase
@@ -240,11 +250,11 @@ class Station:
         self.clock.begin(flight)
         end = PhaseEnd(phase, self.config.sim)
         next_slot_s = self.now()
-        while not end.ended and not self.roster.interrupting():
+        while not end.ended and not self._interrupting():
             # Late, the slot ends a period from now: a station behind real time must not burst.
             next_slot_s = max(next_slot_s + self.clock.period, self.now())
             end = end.after(self.clock.slot(flight, next_slot_s), self.reported())
-        interrupted = self.roster.interrupting()
+        interrupted = self._interrupting()
         final = self.reported()
         reached = end.reached and not interrupted
         report = flight.tally.report(
@@ -253,6 +263,10 @@ class Station:
         result = PhaseResult(report, self.now() - began, len(self.members), interrupted)
         self.tell(PhaseFinished(flight.number, result))
         return result
+
+    def _interrupting(self) -> bool:
+        """Whether the phase flown ends now: the swarm changed, or the operator said so."""
+        return self.roster.interrupting() or self.agenda.interrupted is not None
 
     def observe_slot(self, flight: Flight) -> None:
         """The slot's positions: who gets whose state, tally and scene."""
@@ -271,21 +285,24 @@ class Station:
         """One turn: receive what is there (waiting up to timeout), then the periodic work.
         Relays are held back while a batch of frames is handled and leave together (one
         datagram per receiver, `Link.flush`), before and after the turn. A vehicle's silence is
-        judged on the time the station listened (`_not_listened`)."""
+        judged on the time the station listened (`Swarm.not_listened`)."""
         self.networks.flush()
         wait, began = max(timeout, 0.0), self.now()
-        self._not_listened(began - self._listened_s)
+        self.swarm.not_listened(began - self._listened_s)
         received = self.networks.poll(wait)
         polled = self.now()
-        self._not_listened(polled - began - wait)  # a poll that overran: the process stalled
-        for frame in received:
+        self.swarm.not_listened(polled - began - wait)  # a poll that overran: the process stalled
+        for i, frame in enumerate(received, 1):
             self.inbox.frame(frame)
+            if i % OPERATOR_EVERY == 0:  # a busy turn must not keep the operator waiting
+                self.operator.service(self.now())
         self.networks.flush()
         now = self._listened_s = self.now()
-        self._not_listened(now - polled)
+        self.swarm.not_listened(now - polled)
         self.roster.find_lost(now)
         self._recognise(now)
         self.inbox.take(self.pilots.service(now))
+        self.operator.service(now)
         self.roster.leave_out_refused(now)
         self.roster.tell_waiting(now)
         self.roster.admit(now)
@@ -294,13 +311,6 @@ class Station:
             self._stream_orders()
         self.clock.turn(now)
         self._check()
-
-    def _not_listened(self, seconds: float) -> None:
-        """The station did not read its sockets for this long (frames to handle, a long plan, a
-        stall, a pause): beyond DEAF_GRACE_S, it is no vehicle's silence. The frames that queued
-        meanwhile are read before the vehicles' silence reaches a loss again."""
-        if seconds > DEAF_GRACE_S:
-            self.swarm.not_listened(seconds - DEAF_GRACE_S)
 
     def _recognise(self, now: float) -> None:
         """Every vehicle found to be of a kind goes to its pilot."""
@@ -314,35 +324,14 @@ class Station:
             self.pilots.of(key).ask(self.swarm.vehicles[key], now)
 
     def _stream_orders(self) -> None:
-        """Orders every config.order_period_s; FORMATION_FOLLOW until acknowledged, and again to
-        a vehicle holding in its failsafe (its next order resumes it)."""
-        flight, now, period = self._flight, self.now(), self.config.order_period_s
-        if flight is None:
-            return
-        for i, (key, order) in enumerate(zip(flight.members, flight.messages, strict=True)):
-            if key in self.roster.lost or now - flight.sent_s[i] < period:
-                continue
-            vehicle, pilot = self.swarm.vehicles[key], self.pilots.of(key)
-            acknowledged = is_follow(order) and pilot.acknowledged(vehicle, order)
-            if not acknowledged or vehicle.holding():
-                self.inbox.take(pilot.order(vehicle, order, now))
-            flight.sent_s[i] = now  # sent, or found acknowledged: looked at again in a period
+        if self._flight is not None:
+            self.orders.send(self._flight)
 
     def _keep_setpoints(self) -> None:
-        """On the beacon's thread: each setpoint streamed to a vehicle of ours again once it is
-        config.order_period_s old, however long the loop's turn (stock autopilots' streams are
-        their pilots')."""
+        """On the beacon's thread, while the phase flown stays the same."""
         with self._flying:
-            flight, now, own_rule = self._flight, self.now(), self.pilots.own_rule
-            period = self.config.order_period_s
-            if flight is None:
-                return
-            for i, (key, order) in enumerate(zip(flight.members, flight.messages, strict=True)):
-                if is_follow(order) or now - flight.sent_s[i] < period:
-                    continue
-                if key not in self.roster.lost and self.pilots.of(key) is own_rule:
-                    own_rule.order(self.swarm.vehicles[key], order, now)
-                    flight.sent_s[i] = now
+            if self._flight is not None:
+                self.orders.keep_setpoints(self._flight)
 
     # -- observer -----------------------------------------------------------------------------
 

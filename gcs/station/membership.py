@@ -40,8 +40,8 @@ def minimum_vehicles(scenario: Scenario) -> int:
     """The smallest swarm for which every step's formation can be made (a slots file: its size)."""
     for n in range(2, scenario.vehicles + 1):
         try:
-            for step in scenario.steps:
-                formations.make(step.formation, n, scenario.area)
+            for step in scenario.conversions:
+                formations.make(step.formation, n, step.area or scenario.area)
         except InputError:
             continue
         return n

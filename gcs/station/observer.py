@@ -40,6 +40,10 @@ class EventKind(StrEnum):
     SLOT_RATE = "slot_rate"
     """The station lowered its real-time slot rate, behind real time, or raised it again."""
     REFUSED_INPUT = "refused_input"
+    COMMAND_RECEIVED = "command_received"
+    """An operator's request, as it came, and who sent it."""
+    COMMAND_ANSWERED = "command_answered"
+    """What the station answered it: each vehicle's answer, or why it was not taken."""
     LINK_SUMMARY = "link_summary"
     """The link's counters (frames, refusals, impairment) when the run ends."""
 

@@ -71,6 +71,8 @@ class Roster:
         """Stock autopilots that refused arming or their mode (or never answered), and why."""
         self._waiting: dict[tuple[VehicleId, str], float] = {}
         """When each vehicle on its way to flight was said to wait for each thing."""
+        self.homes: dict[VehicleId, tuple[float, float]] = {}
+        """Where each vehicle was when it joined the swarm: where the operator's return takes it."""
 
     @property
     def members(self) -> list[VehicleId]:
@@ -80,13 +82,17 @@ class Roster:
     @members.setter
     def members(self, ids: list[VehicleId]) -> None:
         self._members = ids
+        for key in ids:
+            self.homes.setdefault(key, self.swarm.vehicles[key].position)
         self.robot: dict[VehicleId, RobotIndex] = {key: RobotIndex(i) for i, key in enumerate(ids)}
         """Each member's robot index."""
 
     def wanted(self) -> list[VehicleId]:
         """The members, or before the first plan the lowest ids present, as many as fly."""
+        if self.members:
+            return [s for s in self.members if s not in self.left_out]
         present = [s for s in self.swarm.present() if s not in self.left_out]
-        return self.members or present[: self.config.vehicles]
+        return present[: self.config.vehicles]
 
     def ready(self) -> list[VehicleId]:
         """The wanted vehicles ready to fly."""
@@ -130,12 +136,16 @@ class Roster:
         """A stock autopilot that refused arming or its mode, or never answered, is left out
         (if it flies, as a lost vehicle is: the phase is planned again without it)."""
         for key, reason in self.pilots.failures().items():
-            if key in self.left_out:
-                continue
-            self.left_out[key] = reason
-            self._event(VehicleRefused(key, reason))
-            if key in self.robot and key not in self.lost:
-                self.lost[key] = now
+            if key not in self.left_out:
+                self.leave(key, reason, now)
+
+    def leave(self, key: VehicleId, reason: str, now: float) -> None:
+        """A vehicle leaves the swarm for good (refused, landed or stopped by the operator); if
+        it flies, as a lost vehicle does: the phase is planned again without it."""
+        self.left_out[key] = reason
+        self._event(VehicleRefused(key, reason))
+        if key in self.robot and key not in self.lost:
+            self.lost[key] = now
 
     def tell_waiting(self, now: float) -> None:
         """Each time a vehicle on its way to flight (or to the ground) waits for something it
@@ -203,6 +213,7 @@ class Roster:
                 len(members),
                 holed is not None,
                 self._clock() - detected,
+                [key for key in lost if key in self.left_out],
             )
         )
         self.members = members

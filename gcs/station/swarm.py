@@ -28,6 +28,9 @@ from protocol.mavlink import (
 )
 from protocol.messages import STATUSTEXT_BYTES
 
+DEAF_GRACE_S = 0.5
+"""A turn may keep the station from its sockets this long and count as listening; longer, the
+time is not counted as the vehicles' silence (docs/faults.md)."""
 SAME_ORIGIN_M = 0.05
 """LOCAL_POSITION_NED this close to GLOBAL_POSITION_INT (whose 1e-7 degrees are 1.1 cm) is around
 the station's origin."""
@@ -256,9 +259,12 @@ class Swarm:
         return lost
 
     def not_listened(self, seconds: float) -> None:
-        """The station did not listen for this long: no vehicle was silent meanwhile."""
-        for vehicle in self.vehicles.values():
-            vehicle.heard_s += seconds
+        """The station did not read its sockets for this long (frames to handle, a long plan, a
+        stall, a pause): beyond DEAF_GRACE_S, no vehicle was silent meanwhile. The frames that
+        queued are read before the vehicles' silence reaches a loss again."""
+        if seconds > DEAF_GRACE_S:
+            for vehicle in self.vehicles.values():
+                vehicle.heard_s += seconds - DEAF_GRACE_S
 
     def present(self) -> list[VehicleId]:
         """Ids of the vehicles not lost, ascending."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from gcs.control.requests import Action
 from gcs.station.pilots.ardupilot import ArduPilot
 from gcs.station.pilots.own_rule import OwnRule
 from gcs.station.pilots.pilot import Briefing, Pilot, Taken
@@ -98,6 +99,10 @@ class Pilots:
         vehicles = self._swarm.vehicles
         for pilot, group in self._grouped(keys):
             pilot.land([vehicles[key] for key in group], now)
+
+    def act(self, key: VehicleId, action: Action, now: float) -> int | None:
+        """`Pilot.act` by the vehicle's pilot."""
+        return self.of(key).act(self._swarm.vehicles[key], action, now)
 
     def landed(self, key: VehicleId) -> bool:
         """`Pilot.landed` by the vehicle's pilot."""

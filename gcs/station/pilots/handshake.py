@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from protocol.mavlink import MAVLinkMessage, dialect
-from protocol.messages import command_long
+from protocol.messages import FORCE_DISARM, command_long, result_name
 
 FLIGHT_ALTITUDE_M = 10.0
 """Stock autopilots take off to this many metres above their home and fly the formation there."""
@@ -73,6 +73,11 @@ def takeoff_command(altitude: float) -> Command:
 
 def land_command() -> Command:
     return Command("landing", dialect.MAV_CMD_NAV_LAND, ())
+
+
+def kill_command() -> Command:
+    """MAV_CMD_COMPONENT_ARM_DISARM forced: the motors stop even in flight."""
+    return Command("the motor stop", dialect.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_DISARM))
 
 
 class Handshake:
@@ -142,6 +147,11 @@ class Handshake:
         self.landing, self._steps, self._started_s = True, [land_command()], now
         self._wait_for("landing", now)
 
+    def kill(self, now: float) -> None:
+        """From now on: stop its motors (a forced disarm until accepted), never armed again."""
+        self.landing, self._steps, self._started_s = True, [kill_command()], now
+        self._wait_for("the motor stop", now)
+
     def climbed(self, altitude: float | None, now: float) -> None:
         """The vehicle's altitude above home, as it reports it."""
         if not self._steps and not self._climbed and not self.landing:
@@ -183,12 +193,7 @@ class Handshake:
             self._accepted_s = now
             self._wait_for(self._steps[0].name if self._steps else self._after_steps(), now)
         elif ack.result in FOR_GOOD:
-            self.failure = f"{step.name} refused ({_result_name(ack.result)})"
+            self.failure = f"{step.name} refused ({result_name(ack.result)})"
         else:
-            self._wait_for(f"{step.name}: {said or _result_name(ack.result)}", now)
+            self._wait_for(f"{step.name}: {said or result_name(ack.result)}", now)
             step.sent_s = min(step.sent_s, now - COMMAND_RETRY_S / 2)
-
-
-def _result_name(result: int) -> str:
-    names = dialect.enums["MAV_RESULT"]
-    return names[result].name if result in names else str(result)

@@ -38,6 +38,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from gcs.control.requests import Action
 from gcs.station.messages import pursues
 from gcs.station.pilots.handshake import Command, Handshake, SetpointMode
 from gcs.station.pilots.pilot import Briefing, Pilot, Taken
@@ -159,10 +160,18 @@ class Hosted(Pilot):
         if msg.get_type() == "COMMAND_ACK":
             self.vehicles[vehicle.id].handshake.acknowledged(msg, now, vehicle.warning)
 
-    def land(self, vehicles: Sequence[Tracked], now: float) -> None:
-        """Land: NAV_LAND, its setpoint stream stopped."""
-        for vehicle in vehicles:
-            self.vehicles[vehicle.id].handshake.land(now)
+    def act(self, vehicle: Tracked, action: Action, now: float) -> int | None:
+        """Hold and resume are its model's (its setpoint stays where it is, or goes on); land
+        is NAV_LAND, kill a forced disarm, each by its handshake, its setpoint stream stopped."""
+        hosted = self.vehicles[vehicle.id]
+        if action in (Action.HOLD, Action.RESUME):
+            hosted.model.paused = action == Action.HOLD
+            return None
+        if action == Action.LAND:
+            hosted.handshake.land(now)
+            return dialect.MAV_CMD_NAV_LAND
+        hosted.handshake.kill(now)
+        return dialect.MAV_CMD_COMPONENT_ARM_DISARM
 
     def landed(self, vehicle: Tracked) -> bool:
         """Disarmed since NAV_LAND was accepted, or given up."""

@@ -4,15 +4,34 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Sequence
+from dataclasses import dataclass
 
+from gcs.control.requests import Action
 from gcs.station.messages import acknowledged
-from gcs.station.pilots.pilot import Briefing, Pilot, Taken
+from gcs.station.pilots.pilot import ANSWER_TIMEOUT_S, Briefing, Pilot, Taken
 from gcs.station.swarm import OWN_RULE, Tracked
 from protocol.mavlink import MAVLinkMessage, VehicleId, dialect, network_of
-from protocol.messages import command_long, stream_requests
+from protocol.messages import FORCE_DISARM, command_long, stream_requests
 
 REQUEST_PERIOD_S = 1.0
-"""Arming and state requests to a vehicle that has not answered are repeated this often."""
+"""Arming and state requests to a vehicle that has not answered are repeated this often, and an
+operator's commands."""
+OPERATOR_COMMANDS: dict[Action, tuple[int, tuple[float, ...]]] = {
+    Action.HOLD: (dialect.MAV_CMD_DO_PAUSE_CONTINUE, (0.0,)),
+    Action.RESUME: (dialect.MAV_CMD_DO_PAUSE_CONTINUE, (1.0,)),
+    Action.LAND: (dialect.MAV_CMD_NAV_LAND, ()),
+    Action.KILL: (dialect.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_DISARM)),
+}
+"""The COMMAND_LONG that carries out each of the operator's commands on one of our vehicles."""
+
+
+@dataclass
+class Asked:
+    """An operator's command to a vehicle, repeated until its COMMAND_ACK or ANSWER_TIMEOUT_S."""
+
+    message: MAVLinkMessage
+    asked_s: float
+    sent_s: float
 
 
 class OwnRule(Pilot):
@@ -25,6 +44,9 @@ class OwnRule(Pilot):
         super().__init__(briefing)
         self._hosted_autopilots = hosted_autopilots
         self._asked: dict[VehicleId, float] = {}
+        self._commanded: dict[VehicleId, Asked] = {}
+        self._grounded: set[VehicleId] = set()
+        """Told to land or stop: never armed again (until lost and found anew)."""
 
     def ask(self, vehicle: Tracked, now: float) -> None:
         """Arm it, and ask for a state if it sent none, every REQUEST_PERIOD_S until it answers.
@@ -32,7 +54,9 @@ class OwnRule(Pilot):
         its kind is known (its pilot arms it and checks the COMMAND_ACK), and asked for the
         telemetry a stock autopilot streams only when asked, until it reports a position."""
         answered = vehicle.armed and vehicle.state is not None
-        if answered or now - self._asked.get(vehicle.id, -math.inf) < REQUEST_PERIOD_S:
+        if answered or vehicle.id in self._grounded:
+            return
+        if now - self._asked.get(vehicle.id, -math.inf) < REQUEST_PERIOD_S:
             return
         self._asked[vehicle.id] = now
         maybe_hosted = vehicle.autopilot in self._hosted_autopilots and vehicle.kind != OWN_RULE
@@ -49,10 +73,39 @@ class OwnRule(Pilot):
         self.networks.send(command_long(vehicle.sysid, command, param1), vehicle.id)
 
     def drop(self, key: VehicleId) -> None:
-        """Nothing to forget: it was never adopted."""
+        """Nothing to forget but what it was told: it was never adopted."""
+        self._commanded.pop(key, None)
+        self._grounded.discard(key)
+
+    def act(self, vehicle: Tracked, action: Action, now: float) -> int:
+        """DO_PAUSE_CONTINUE (hold, resume), NAV_LAND or a forced disarm (kill)."""
+        number, params = OPERATOR_COMMANDS[action]
+        if action in (Action.LAND, Action.KILL):
+            self._grounded.add(vehicle.id)
+        message = command_long(vehicle.sysid, number, *params)
+        self._commanded[vehicle.id] = Asked(message, now, now)
+        self.networks.send(message, vehicle.id)
+        return number
+
+    def landed(self, vehicle: Tracked) -> bool:
+        return not vehicle.armed
 
     def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
-        """Nothing beyond the swarm's bookkeeping (its state, arming, setpoint echoes)."""
+        """A COMMAND_ACK answers the operator's command (its result is the operator's to tell);
+        the rest is the swarm's bookkeeping (its state, arming, setpoint echoes)."""
+        asked = self._commanded.get(vehicle.id)
+        if msg.get_type() == "COMMAND_ACK" and asked and msg.command == asked.message.command:
+            del self._commanded[vehicle.id]
+
+    def service(self, now: float) -> list[Taken]:
+        """The operator's commands not answered yet, again every REQUEST_PERIOD_S."""
+        for key, asked in list(self._commanded.items()):
+            if now - asked.asked_s >= ANSWER_TIMEOUT_S:
+                del self._commanded[key]
+            elif now - asked.sent_s >= REQUEST_PERIOD_S:
+                asked.sent_s = now
+                self.networks.send(asked.message, key)
+        return []
 
     def ready(self, vehicle: Tracked) -> bool:
         return vehicle.armed and vehicle.state is not None

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
+from gcs.control.requests import Action
 from gcs.evaluation.report import SimParams
 from gcs.station.pilots.handshake import FLIGHT_ALTITUDE_M, READY_TIMEOUT_S
 from gcs.station.swarm import Tracked, VehicleKind
@@ -14,6 +15,9 @@ from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, VehicleId
 from protocol.networks import Networks
 
+ANSWER_TIMEOUT_S = 5.0
+"""A vehicle's COMMAND_ACK to an operator's command is awaited (and the command repeated) this
+long."""
 Taken = tuple[VehicleId, MAVLinkMessage]
 """A FORMATION_STATE a pilot made for one of its vehicles (a hosted model's decision), for the
 station to take as if that vehicle had sent it."""
@@ -69,8 +73,16 @@ class Pilot(ABC):
         """Its vehicles on their way to flight: what each waits for, and for how long."""
         return {}
 
-    def land(self, vehicles: Sequence[Tracked], now: float) -> None:  # noqa: B027
-        """The run is over: land these vehicles."""
+    def land(self, vehicles: Sequence[Tracked], now: float) -> None:
+        """Land these vehicles (the run is over, or the operator said so)."""
+        for vehicle in vehicles:
+            self.act(vehicle, Action.LAND, now)
+
+    @abstractmethod
+    def act(self, vehicle: Tracked, action: Action, now: float) -> int | None:
+        """The operator's hold, resume, land or kill for this vehicle: the MAV_CMD whose
+        COMMAND_ACK answers it (the pilot sends it, and again until the answer comes), or None:
+        the station did it itself."""
 
     def landed(self, vehicle: Tracked) -> bool:
         """Whether a vehicle told to land is down and disarmed (or will not be)."""

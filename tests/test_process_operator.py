@@ -1,0 +1,124 @@
+"""The operator's commands to running stations: `formation ctl` (real TCP) to a `formation
+launch` of own-rule and plain vehicles, and to a `formation gcs` flying vehicle processes whose
+own reports say where they ended."""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+
+import numpy as np
+import pytest
+from harness import formation, until, vehicle_args
+
+from protocol.mavlink import StateFlag
+from vehicle_sim.paper import random_start
+from vehicle_sim.params import RuleParams
+
+pytestmark = pytest.mark.process
+CONTROL = re.compile(r"control on (\S+) ")
+PAUSED = StateFlag.PAUSED
+
+
+def control_of(child) -> str:
+    line = child.stderr.wait(lambda s: "control on" in s)
+    return CONTROL.search(line)[1]
+
+
+def ctl(address: str, *args: str) -> tuple[int, dict]:
+    """`formation ctl --json ...`: its status and the station's reply."""
+    done = formation("ctl", f"--control={address}", "--json", *args)
+    return done.returncode, json.loads(done.stdout) if done.stdout else {"stderr": done.stderr}
+
+
+def results_of(child) -> list[dict]:
+    assert child.wait(timeout=180) == 0, "\n".join(child.stderr.lines[-20:])
+    return json.loads(child.stdout.lines[-1])["phases"]
+
+
+def said(child, text: str) -> None:
+    child.stderr.wait(lambda line: text in line)
+
+
+def test_ctl_holds_lands_stops_and_brings_home_own_and_plain_vehicles(spawn, tmp_path):
+    scenario = tmp_path / "two.json"
+    steps = [{"formation": "line"}, {"formation": "circle"}]
+    scenario.write_text(json.dumps({"vehicles": 6, "area": 8000, "steps": steps}))
+    launch = spawn("launch", f"--scenario={scenario}", "--plain=2", "--boot-time=0",
+                   "--altitude=2", "--slot-rate=10", "--control=127.0.0.1:0",
+                   "--wait-for-operator", "--no-log", "--json")  # fmt: skip
+    control = control_of(launch)
+    said(launch, "vehicle 6 is a stock")
+    until(lambda: ctl(control, "status")[1].get("vehicles") or None)
+    status, reply = ctl(control, "start")
+    assert status == 0 and reply["scenario"] == "flying"
+    said(launch, "phase 1 (line (center)) started")
+    status, reply = ctl(control, "hold")
+    assert status == 0 and set(reply["results"]) == {"1", "2", "3", "4", "5", "6"}
+    until(lambda: ctl(control, "status", "1")[1]["vehicles"][0]["flags"] & PAUSED or None)
+    assert ctl(control, "resume")[0] == 0
+    status, reply = ctl(control, "land", "2", "6")  # one of ours, one plain autopilot
+    assert status == 0 and reply["results"] == {
+        "2": {"result": "accepted"},
+        "6": {"result": "accepted"},
+    }
+    assert ctl(control, "kill", "3")[0] == 2  # not confirmed: bad input
+    status, reply = ctl(control, "kill", "3", "--confirm")
+    assert status == 0 and reply["results"] == {"3": {"result": "accepted"}}
+    said(launch, "left 2, 3, 6: planning again for 3 vehicles")
+    refused, reply = ctl(control, "hold", "3")
+    assert refused == 1 and "motors stopped" in reply["results"]["3"]["reason"]
+    assert ctl(control, "return")[0] == 0
+    phases = results_of(launch)
+    assert phases[-1]["name"] == "return home" and phases[-1]["reached"]
+    assert phases[-1]["vehicles"] == 3 and all(p["collisions"] == 0 for p in phases)
+    assert any("3 vehicle(s) landed and disarmed" in line for line in launch.stderr.lines)
+
+
+def test_the_paper_scenario_held_resumed_converted_and_brought_home(spawn):
+    n, seed = 5, 2
+    start = random_start(n, seed)
+    gcs = spawn("gcs", "--listen=udpin:127.0.0.1:0", "--scenario=paper", f"--vehicles={n}",
+                "--slot-rate=10", "--control=127.0.0.1:0", "--no-log", "--json")  # fmt: skip
+    control = control_of(gcs)
+    port = int(gcs.stderr.wait(lambda s: "listening on" in s).rsplit(":", 1)[1])
+    vehicles = [
+        spawn(
+            *vehicle_args(
+                k + 1,
+                port,
+                f"--start={start[k][0]},{start[k][1]}",
+                "--slot-rate=10",
+                f"--seed={seed}",
+            )
+        )  # fmt: skip
+        for k in range(n)
+    ]
+    said(gcs, "phase 2 (circle (center)) started")
+    assert ctl(control, "hold")[0] == 0
+
+    def positions() -> list:
+        return [v["position"] for v in ctl(control, "status")[1]["vehicles"]]
+
+    until(lambda: all(v["flags"] & PAUSED for v in ctl(control, "status")[1]["vehicles"]) or None)
+    time.sleep(0.5)  # five telemetry periods: the position reports caught up with the pause
+    held = positions()
+    time.sleep(1.0)  # held still for ten slots
+    assert positions() == held
+    assert ctl(control, "resume")[0] == 0
+    status, reply = ctl(control, "convert", "circle", "--area=3000")
+    assert status == 0, reply
+    said(gcs, "circle (center)) reached")
+    assert ctl(control, "return")[0] == 0
+    phases = results_of(gcs)
+    names = [p["name"] for p in phases]
+    # The operator's circle interrupts the scenario's, which goes on after it until the return.
+    assert names[:3] == ["square (leader)", "circle (center)", "circle (center)"]
+    assert phases[1]["interrupted"] and phases[2]["reached"] and names[-1] == "return home"
+    assert phases[-1]["reached"] and all(p["collisions"] == 0 for p in phases)
+    ring = RuleParams().ring_width
+    for k, vehicle in enumerate(vehicles):
+        report = vehicle.report()  # where it really is, by its own account
+        assert not report["armed"]
+        assert np.hypot(*(np.array(report["position"]) - start[k])) <= ring
