@@ -5,7 +5,7 @@ gives (docs/processes.md#the-operators-commands). No sockets and no station here
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 
 from gcs.planning.modes import Mode
@@ -35,10 +35,6 @@ class Action(StrEnum):
 COMMANDS: tuple[str, ...] = tuple(Action)
 VEHICLE_COMMANDS = (Action.HOLD, Action.RESUME, Action.LAND, Action.KILL)
 """The commands each vehicle answers for itself (by COMMAND_ACK where MAVLink has one)."""
-SWARM_COMMANDS = (Action.CONVERT, Action.RETURN)
-"""The commands that move the whole swarm as one new phase."""
-SCENARIO_COMMANDS = (Action.START, Action.PAUSE, Action.NEXT, Action.ABORT, Action.GROUP)
-"""The commands about the scenario, for no vehicle."""
 _OPTIONS: dict[Action, frozenset[str]] = {
     Action.STATUS: frozenset({"vehicles"}),
     **{command: frozenset({"vehicles"}) for command in VEHICLE_COMMANDS},
@@ -87,8 +83,6 @@ class Request:
     area: float | None = None
     name: str | None = None
     id: object = None
-    data: dict = field(default_factory=dict, compare=False)
-    """The request as it came (for the recording)."""
 
 
 def parse_request(data: object) -> Request:
@@ -109,7 +103,7 @@ def parse_request(data: object) -> Request:
         return _group(data, vehicles)
     if command == Action.CONVERT:
         return _convert(data, vehicles)
-    return Request(command, vehicles, id=data.get("id"), data=data)
+    return Request(command, vehicles, id=data.get("id"))
 
 
 def _targets(value: object, command: Action) -> Targets:
@@ -141,7 +135,7 @@ def _group(data: dict, vehicles: Targets) -> Request:
         raise InputError(f"group: a name must be a word (letters, digits, _), got {name!r}")
     if name == ALL or isinstance(vehicles, str):
         raise InputError(f"group {name}: give the group a list of vehicle ids, not a name")
-    return Request(Action.GROUP, vehicles, name=name, id=data.get("id"), data=data)
+    return Request(Action.GROUP, vehicles, name=name, id=data.get("id"))
 
 
 def _convert(data: dict, vehicles: Targets) -> Request:
@@ -167,9 +161,7 @@ def _convert(data: dict, vehicles: Targets) -> Request:
         raise InputError("convert: a leader is given only in leader mode")
     if mode == Mode.LEADER and center is not None:
         raise InputError("convert: a center is given only in center mode")
-    return Request(
-        Action.CONVERT, vehicles, shape, mode, center, leader, area, id=data.get("id"), data=data
-    )
+    return Request(Action.CONVERT, vehicles, shape, mode, center, leader, area, id=data.get("id"))
 
 
 def _finite(value: object) -> bool:
