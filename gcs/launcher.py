@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 from pathlib import Path
@@ -160,7 +160,7 @@ class LaunchConfig:
                 groups += [(network, sysids) for sysids in ids]
         return groups
 
-    def sitl_instances(self, port: int, starts: np.ndarray, root: Path) -> list[Instance]:
+    def sitl_instances(self, port: int, starts: np.ndarray, root: Path | None) -> list[Instance]:
         """Every SITL instance: system ids after our vehicles', homes at their start points."""
         instances, sysid = [], self.simulated + 1
         for kind, count in self.sitl:
@@ -318,6 +318,17 @@ class Children:
             signal.signal(signal.SIGINT, self._previous_handler)
 
 
+@contextlib.contextmanager
+def sitl_folder(config: LaunchConfig) -> Iterator[Path | None]:
+    """A temporary folder for the SITL instances' files, removed at the end; none without
+    instances (a launch beside one must not look like its leftovers)."""
+    if not config.sitl:
+        yield None
+        return
+    with tempfile.TemporaryDirectory(prefix="formation-sitl-") as root:
+        yield Path(root)
+
+
 def launch(
     scenario: Scenario,
     config: LaunchConfig,
@@ -343,7 +354,7 @@ def launch(
     starts = random_start(swarm.size, swarm.seed, side=start_side_for(swarm.size))
     with (
         contextlib.closing(networks),
-        tempfile.TemporaryDirectory(prefix="formation-sitl-") as root,
+        sitl_folder(config) as root,
         Children(exited) as children,
     ):
         for network, sysids in config.groups():
@@ -353,7 +364,7 @@ def launch(
             command = vehicles_command(sysids, port, starts_of, config, network)
             children.start([vehicle_id(network, s) for s in sysids], command)
             children.check()
-        sitl = config.sitl_instances(networks.links[0].port, starts, Path(root))
+        sitl = config.sitl_instances(networks.links[0].port, starts, root)
         try:
             for one in sitl:
                 children.start([vehicle_id(0, one.sysid)], one.argv, one.folder, one.env)
