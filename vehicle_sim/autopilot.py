@@ -34,9 +34,7 @@ from protocol.mavlink import HEARTBEAT_PERIOD_S, TYPE_MASK_POSITION_YAW, MAVLink
 from protocol.messages import statustext
 from vehicle_sim.common import (
     ACCEPTED,
-    MAX_TELEMETRY_INTERVAL_US,
     MESSAGE_IDS,
-    MIN_TELEMETRY_INTERVAL_US,
     UNSUPPORTED,
     CommonConfig,
     CommonVehicle,
@@ -175,6 +173,7 @@ class PlainVehicle(CommonVehicle):
 
     config: PlainConfig
     step_period = 1.0 / CONTROL_RATE_HZ
+    streamable_ids = STREAMABLE_IDS
 
     def __init__(self, config: PlainConfig, now: float) -> None:
         super().__init__(config, now)
@@ -195,7 +194,7 @@ class PlainVehicle(CommonVehicle):
         """What it streams at the telemetry timer, by message id: the period (s)."""
         self._stream_due: dict[int, float] = {}
         for msgid in self.firmware.telemetry_group:
-            self._set_stream(msgid, 1.0 / config.telemetry_rate, now)
+            self._stream(msgid, 1.0 / config.telemetry_rate, now)
         self.telemetry_period = min(self.streams.values(), default=None)  # ArduPilot's: none
         self._handlers |= {
             "SET_POSITION_TARGET_LOCAL_NED": self._on_local_setpoint,
@@ -372,9 +371,10 @@ class PlainVehicle(CommonVehicle):
         self._enter(self.firmware.land_mode)
         return ACCEPTED, []
 
-    def _set_stream(self, msgid: int, period: float | None, now: float) -> None:
-        """Stream msgid every period seconds (None: stop); one of its telemetry group sets the
-        whole group (PX4: one interval for its position telemetry)."""
+    def _stream(self, msgid: int, period: float | None, now: float) -> None:
+        """Stream msgid every period seconds (None: stop), each on its own (measured: ArduCopter
+        streams each message asked for so); one of its telemetry group sets the whole group
+        (PX4: one interval for its position telemetry)."""
         group = self.firmware.telemetry_group
         for each in group if msgid in group else (msgid,):
             if period is None:
@@ -383,25 +383,6 @@ class PlainVehicle(CommonVehicle):
                 self.streams[each] = period
                 self._stream_due[each] = now
         self.telemetry_period = min(self.streams.values(), default=None)
-
-    def _set_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
-        """SET_MESSAGE_INTERVAL: param1 the message id, param2 microseconds, -1 stop, 0 the
-        telemetry rate (measured: ArduCopter streams each message asked for so)."""
-        if not (math.isfinite(msg.param1) and math.isfinite(msg.param2)):
-            return self._deny("interval not finite")
-        msgid, interval_us = int(msg.param1), msg.param2
-        if msgid not in STREAMABLE_IDS:
-            return UNSUPPORTED, []
-        if interval_us == -1:
-            period = None
-        elif interval_us == 0:
-            period = 1.0 / self.config.telemetry_rate
-        elif MIN_TELEMETRY_INTERVAL_US <= interval_us <= MAX_TELEMETRY_INTERVAL_US:
-            period = interval_us / 1e6
-        else:
-            return self._deny(f"interval {interval_us} us")
-        self._set_stream(msgid, period, now)
-        return ACCEPTED, []
 
     def _get_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         """MESSAGE_INTERVAL: -1 not streamed, 0 not available, else the interval in
@@ -430,7 +411,7 @@ class PlainVehicle(CommonVehicle):
             position = (dialect.MAV_DATA_STREAM_ALL, dialect.MAV_DATA_STREAM_POSITION)
             if stream in position and (not msg.start_stop or rate > 0):
                 period = 1.0 / rate if msg.start_stop else None
-                self._set_stream(self.firmware.telemetry_group[0], period, now)
+                self._stream(self.firmware.telemetry_group[0], period, now)
             return []
         if stream == dialect.MAV_DATA_STREAM_ALL:
             msgids = [m for group in DATA_STREAMS.values() for m in group]
@@ -438,7 +419,7 @@ class PlainVehicle(CommonVehicle):
             msgids = list(DATA_STREAMS.get(stream, ()))
         period = 1.0 / rate if msg.start_stop and rate > 0 else None
         for msgid in msgids:
-            self._set_stream(msgid, period, now)
+            self._stream(msgid, period, now)
         return []
 
     # -- flying -------------------------------------------------------------------------------

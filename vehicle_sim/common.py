@@ -105,6 +105,8 @@ class CommonVehicle:
     """HEARTBEAT.autopilot."""
     telemetry_ids = TELEMETRY_IDS
     """What it sends at the telemetry rate (one period for all: SET_MESSAGE_INTERVAL of any)."""
+    streamable_ids = TELEMETRY_IDS
+    """What SET_MESSAGE_INTERVAL sets (UNSUPPORTED for the rest)."""
     step_period: float | None = None
 
     def __init__(self, config: CommonConfig, now: float) -> None:
@@ -219,20 +221,27 @@ class CommonVehicle:
         return (UNSUPPORTED, []) if make is None else (ACCEPTED, [make(now)])
 
     def _set_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """SET_MESSAGE_INTERVAL: param1 the message id, param2 microseconds, -1 stop, 0 the
+        telemetry rate."""
         if not (math.isfinite(msg.param1) and math.isfinite(msg.param2)):
             return self._deny("interval not finite")
-        if int(msg.param1) not in self.telemetry_ids:
+        msgid, interval_us = int(msg.param1), msg.param2
+        if msgid not in self.streamable_ids:
             return UNSUPPORTED, []
-        interval_us = msg.param2
         if interval_us == -1:
-            self.telemetry_period = None
+            period = None
         elif interval_us == 0:
-            self.telemetry_period = 1.0 / self.config.telemetry_rate
+            period = 1.0 / self.config.telemetry_rate
         elif MIN_TELEMETRY_INTERVAL_US <= interval_us <= MAX_TELEMETRY_INTERVAL_US:
-            self.telemetry_period = interval_us / 1e6
+            period = interval_us / 1e6
         else:
             return self._deny(f"interval {interval_us} us")
+        self._stream(msgid, period, now)
         return ACCEPTED, []
+
+    def _stream(self, msgid: int, period: float | None, now: float) -> None:
+        """Stream msgid every period seconds (None: stop): here the telemetry, one period."""
+        self.telemetry_period = period
 
     def _get_interval(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         """MESSAGE_INTERVAL: -1 disabled, 0 not available, else the interval in microseconds."""
