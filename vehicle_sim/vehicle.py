@@ -274,9 +274,13 @@ class Vehicle(CommonVehicle):
     def _land(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         """NAV_LAND: it lands where it is. It flies on the plane, so it is down at once: it
         disarms and says so."""
+        return ACCEPTED, [statustext("landed", dialect.MAV_SEVERITY_INFO), *self._touch_down(now)]
+
+    def _touch_down(self, now: float) -> Reply:
+        """Down: disarmed (no hold, no pause left), said by HEARTBEAT, then EXTENDED_SYS_STATE;
+        the heartbeat first, so whoever hears it on the ground has heard it disarmed."""
         self._arm(False, now)
-        landed = statustext("landed", dialect.MAV_SEVERITY_INFO)
-        return ACCEPTED, [landed, self.heartbeat(), self.extended_state()]
+        return [self.heartbeat(), self.extended_state()]
 
     def _set_mode(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         mode = msg.param2
@@ -289,15 +293,13 @@ class Vehicle(CommonVehicle):
 
     def watchdog(self, now: float) -> Reply:
         """The failsafe's timeouts, to be checked every turn of the loop: what to broadcast
-        on holding, or on landing (disarmed: STATUSTEXT, HEARTBEAT, EXTENDED_SYS_STATE; the
-        heartbeat first, so whoever hears it on the ground has heard it disarmed)."""
+        on holding, or on landing (STATUSTEXT, then `_touch_down`)."""
         transition = self.failsafe.check(now) if self.armed else None
         if transition is None:
             return []
         if not transition.land:
             return _told(transition)
-        self.armed = False
-        return _told(transition) + [self.heartbeat(), self.extended_state()]
+        return _told(transition) + self._touch_down(now)
 
     def _resume(self, now: float) -> Reply:
         """An accepted order ends a hold (once the ground station is heard again)."""
