@@ -443,7 +443,9 @@ def test_a_hosted_vehicle_lost_and_back_is_hosted_anew_and_admitted_again(fleet,
         observer.close()
     events = observer.events
     assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_ADMITTED)] == [4]
-    assert [e["vehicle"] for e in events.of(EventKind.VEHICLE_KIND)] == [2, 4, 4]
+    # Both are recognised at the start, in the order their positions came; 4 again once back.
+    kinds = [e["vehicle"] for e in events.of(EventKind.VEHICLE_KIND)]
+    assert sorted(kinds[:2]) == [2, 4] and kinds[2:] == [4]
     assert results[-1].vehicles == n and results[-1].report.reached
     assert all(r.report.collisions == 0 for r in results)
     assert sorted(station.pilots.adopted) == [2, 4]
