@@ -5,6 +5,7 @@ import hashlib
 import json
 import signal
 import socket
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -386,6 +387,30 @@ def test_calls_after_close_are_ignored(tmp_path: Path) -> None:
     recorder.frame("rx", 2.0, ("127.0.0.1", 1), b"\xfd", None)
     recording = read_recording(tmp_path / "a" / "b.mcap")
     assert recording.finished and [e.kind for e in recording.events] == ["plan_computed"]
+
+
+@pytest.mark.process
+def test_frames_from_another_thread_than_the_events_are_all_recorded(tmp_path: Path) -> None:
+    """The station's beacon thread sends (and so records) frames while its loop records events."""
+    count, frame = (
+        20_000,
+        bytes(heartbeat(dialect.MAV_TYPE_GCS).pack(dialect.MAVLink(None, GCS_SYSID, GCS_COMPID))),
+    )
+    with Recorder(tmp_path / "run.mcap") as recorder:
+
+        def send() -> None:
+            for i in range(count):
+                recorder.frame("tx", 1.0 + i * 1e-6, ("127.0.0.1", 1), frame, None)
+
+        sender = threading.Thread(target=send)
+        sender.start()
+        for i in range(count):
+            recorder.event(1.0 + i * 1e-6, "tick", {"i": i})
+        sender.join()
+    recording = read_recording(tmp_path / "run.mcap")
+    assert recording.finished and not recording.problems
+    assert len(recording.frames) == count
+    assert [event.data["i"] for event in recording.events] == list(range(count))
 
 
 def test_an_unwritable_path_is_a_formation_error(tmp_path: Path) -> None:

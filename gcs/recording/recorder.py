@@ -17,6 +17,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from datetime import datetime
@@ -59,7 +60,9 @@ def log_path(directory: str | Path = "logs", now: datetime | None = None) -> Pat
 class Recorder:
     """Records a GCS run to path (parents created). Pass ``frame`` as the Link's on_frame; call
     ``event`` and ``scene`` as things happen, ``close`` at the end. origin: the station's, around
-    which the scenes' positions are given latitudes and longitudes.
+    which the scenes' positions are given latitudes and longitudes. Its calls may come from
+    several threads (a station's beacon sends, and so records, frames while its loop records
+    events).
 
     ``close`` may be called from a signal handler (``finish_on_signals`` installs such
     handlers): if the signal interrupted one of the recorder's own calls, the file is finished
@@ -96,7 +99,8 @@ class Recorder:
         self._buffer = bytearray()
         self._peers: dict[SockAddr, tuple[int, bytes]] = {}
         self._flushed = time.monotonic()
-        self._busy = False
+        self._lock = threading.RLock()
+        self._appending = 0
         self._close_pending = False
         self._closed = False
         metadata = run_metadata(
@@ -117,19 +121,11 @@ class Recorder:
         """The Link's on_frame hook: record one frame received or sent on a network."""
         if self._closed:
             return
-        self._busy = True
-        try:
-            n, address = self._peers.get(peer) or self._peer(peer)
-            flags = frame_flags(direction, msg is None, network)
-            size = 4 + len(address) + len(raw)  # flags, length, n; address and port; frame
-            head = _FRAME_HEAD.pack(FRAME, size, int(time_s * 1e9), flags, len(raw), n)
-            self._buffer += head + address + raw
-            if len(self._buffer) >= FLUSH_BYTES or time.monotonic() - self._flushed >= FLUSH_S:
-                self._flush()
-        finally:
-            self._busy = False
-            if self._close_pending:
-                self.close()
+        n, address = self._peers.get(peer) or self._peer(peer)
+        flags = frame_flags(direction, msg is None, network)
+        size = 4 + len(address) + len(raw)  # flags, length, n; address and port; frame
+        head = _FRAME_HEAD.pack(FRAME, size, int(time_s * 1e9), flags, len(raw), n)
+        self._append(head + address + raw)
 
     def event(self, time_s: float, kind: str, data: Mapping[str, object]) -> None:
         """Record an event (kind: plan, phase_started, phase_finished, vehicle_found, ...)."""
@@ -150,14 +146,15 @@ class Recorder:
 
     def close(self) -> None:
         """Send what is buffered, end the writer's input and wait until it finished the file."""
-        if self._closed:
-            return
-        if self._busy:
-            self._close_pending = True
-            return
-        self._closed = True
-        atexit.unregister(self.close)
-        self._flush()
+        with self._lock:
+            if self._closed:
+                return
+            if self._appending:
+                self._close_pending = True
+                return
+            self._closed = True
+            atexit.unregister(self.close)
+            self._flush()
         self._writer.stdin.close()
         try:
             self._writer.wait(CLOSE_TIMEOUT_S)
@@ -179,16 +176,24 @@ class Recorder:
     def _put(self, kind: int, time_ns: int, document: object) -> None:
         if self._closed:
             return
-        self._busy = True
-        try:
-            payload = json.dumps(jsonable(document), separators=(",", ":")).encode()
-            self._buffer += PIPE_HEADER.pack(kind, len(payload), time_ns) + payload
-            if time.monotonic() - self._flushed >= FLUSH_S or len(self._buffer) >= FLUSH_BYTES:
-                self._flush()
-        finally:
-            self._busy = False
-            if self._close_pending:
-                self.close()
+        payload = json.dumps(jsonable(document), separators=(",", ":")).encode()
+        self._append(PIPE_HEADER.pack(kind, len(payload), time_ns) + payload)
+
+    def _append(self, entry: bytes) -> None:
+        """Buffer one entry, flushing when due; one thread at a time. A close from a signal
+        handler that interrupted this waits until the entry is in."""
+        with self._lock:
+            self._appending += 1
+            try:
+                if self._closed:
+                    return
+                self._buffer += entry
+                if len(self._buffer) >= FLUSH_BYTES or time.monotonic() - self._flushed >= FLUSH_S:
+                    self._flush()
+            finally:
+                self._appending -= 1
+        if self._close_pending:
+            self.close()
 
     def _flush(self) -> None:
         try:
