@@ -4,6 +4,7 @@ real TCP socket)."""
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import json
 import socket
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 from harness import Events, until
 
-from gcs.control.client import Control, ControlError
+from gcs.control.client import AsyncControl, Control, ControlError
 from gcs.control.endpoint import MAX_LINE_BYTES, ControlEndpoint
 from gcs.control.requests import ALL, Action, parse_request
 from gcs.planning.modes import Mode
@@ -46,6 +47,8 @@ def test_a_request_is_checked_whole_and_names_what_is_wrong():
         },
         "area must be a positive": {"command": "convert", "shape": "line", "area": -1},
         "a name must be a word": {"command": "group", "name": "a b", "vehicles": [1]},
+        "takeoff: altitude must be > 0": {"command": "takeoff", "altitude": 0},
+        "at most 500 m": {"command": "takeoff", "altitude": 501},
     }  # fmt: skip
     for message, data in cases.items():
         with pytest.raises(InputError, match=message.replace("[", r"\[").replace("]", r"\]")):
@@ -225,6 +228,30 @@ def test_landed_vehicles_leave_the_others_replan_then_return_home_and_land(fleet
     assert sorted(down["landed"]) == [1, 3, 4, 5] and down["not_landed"] == []
 
 
+def test_a_landed_vehicle_takes_off_again_and_rejoins_the_formation(fleet, hub):
+    steps = [Step(shape, Mode.CENTER) for shape in ("line", "circle", "line", "circle")]
+    vehicles, station, events, outcome = flying_station(fleet, hub, 5, steps)
+    call = station.operator.call
+    until(lambda: phases_started(events) or None)
+    assert call({"command": "land", "vehicles": [2]}, "test")["ok"]
+    assert call({"command": "kill", "vehicles": [3], "confirm": True}, "test")["ok"]
+    until(lambda: events.of(EventKind.REPLANNED) or None)
+    assert not vehicles[1].armed and vehicles[1].goal is None  # down, and nothing to fly to
+    again = call({"command": "takeoff"}, "test")  # all: those flying, and those landed
+    assert again["ok"] and answers(again) == dict.fromkeys(["1", "2", "4", "5"], "accepted")
+    assert vehicles[1].armed
+    stopped = call({"command": "takeoff", "vehicles": [3]}, "test")["results"]["3"]
+    assert stopped == {"result": "refused", "reason": "left out: motors stopped by the operator"}
+    until(lambda: len(events.of(EventKind.REPLANNED)) >= 2 or None)
+    first, second = events.of(EventKind.REPLANNED)[:2]
+    assert sorted(first["left"]) == [2, 3] and first["vehicles"] == 3
+    assert second["admitted"] == [2] and second["vehicles"] == 4
+    outcome["thread"].join(timeout=120)
+    last = outcome["results"][-1]
+    assert last.report.name == "circle (center)" and last.report.reached and last.vehicles == 4
+    assert all(r.report.collisions == 0 for r in outcome["results"])
+
+
 def test_bad_requests_are_refused_and_a_flood_does_not_stop_the_station(fleet, hub):
     vehicles, station, events, outcome = flying_station(fleet, hub, 3, [Step("line")])
     call = station.operator.call
@@ -265,6 +292,35 @@ def test_bad_requests_are_refused_and_a_flood_does_not_stop_the_station(fleet, h
     outcome["thread"].join(timeout=120)
     assert "error" not in outcome and outcome["results"][-1].report.reached
     assert "run is over" in call({"command": "status"}, "test")["error"]
+
+
+def test_the_async_client_awaits_the_same_commands(fleet, hub):
+    vehicles, station, events, outcome = flying_station(fleet, hub, 3, [Step("line")])
+    until(lambda: phases_started(events) or None)
+    endpoint = ControlEndpoint("127.0.0.1", 0)
+    endpoint.start(station.operator.call)
+
+    async def operate() -> tuple:
+        host, port = endpoint.address
+        async with AsyncControl(f"{host}:{port}") as control:
+            held, status = await asyncio.gather(control.hold([2]), control.status())
+            paused = vehicles[1].paused
+            with pytest.raises(ControlError, match="no group 'west'"):
+                await control.resume("west")
+            resumed = await control.resume([2])
+        with pytest.raises(ControlError, match="no station answered"):
+            await AsyncControl(f"{host}:1").status()
+        return held, status, paused, resumed
+
+    try:
+        held, status, paused, resumed = asyncio.run(operate())
+    finally:
+        endpoint.close()
+    assert held.ok and held.answers == {"2": {"result": "accepted"}} and paused
+    assert [v["vehicle"] for v in status.data["vehicles"]] == ["1", "2", "3"]
+    assert resumed.ok and not vehicles[1].paused
+    outcome["thread"].join(timeout=120)
+    assert outcome["results"][-1].report.reached
 
 
 # -- a scenario of commands -----------------------------------------------------------------------

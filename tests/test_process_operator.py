@@ -41,7 +41,7 @@ def said(child, text: str) -> None:
     child.stderr.wait(lambda line: text in line)
 
 
-def test_ctl_holds_lands_stops_and_brings_home_own_and_plain_vehicles(spawn, tmp_path):
+def test_ctl_holds_lands_stops_takes_off_and_brings_home_own_and_plain_vehicles(spawn, tmp_path):
     scenario = tmp_path / "two.json"
     steps = [{"formation": "line"}, {"formation": "circle"}]
     scenario.write_text(json.dumps({"vehicles": 6, "area": 8000, "steps": steps}))
@@ -69,11 +69,16 @@ def test_ctl_holds_lands_stops_and_brings_home_own_and_plain_vehicles(spawn, tmp
     said(launch, "left 2, 3, 6: planning again for 3 vehicles")
     refused, reply = ctl(control, "hold", "3")
     assert refused == 1 and "motors stopped" in reply["results"]["3"]["reason"]
+    assert ctl(control, "pause")[0] == 0  # the scenario waits after its step, for the return
+    status, reply = ctl(control, "takeoff", "2", "6", "--altitude=3")  # they fly again
+    assert status == 0 and set(reply["results"]) == {"2", "6"}, reply
+    said(launch, "6: planning again for 5 vehicles")  # admitted, with 2 or after it
+    until(lambda: ctl(control, "status", "6")[1]["vehicles"][0]["altitude"] >= 2.4 or None)
     assert ctl(control, "return")[0] == 0
     phases = results_of(launch)
     assert phases[-1]["name"] == "return home" and phases[-1]["reached"]
-    assert phases[-1]["vehicles"] == 3 and all(p["collisions"] == 0 for p in phases)
-    assert any("3 vehicle(s) landed and disarmed" in line for line in launch.stderr.lines)
+    assert phases[-1]["vehicles"] == 5 and all(p["collisions"] == 0 for p in phases)
+    assert any("5 vehicle(s) landed and disarmed" in line for line in launch.stderr.lines)
 
 
 def test_the_paper_scenario_held_resumed_converted_and_brought_home(spawn):
@@ -122,3 +127,35 @@ def test_the_paper_scenario_held_resumed_converted_and_brought_home(spawn):
         report = vehicle.report()  # where it really is, by its own account
         assert not report["armed"]
         assert np.hypot(*(np.array(report["position"]) - start[k])) <= ring
+
+
+def test_ctl_names_groups_and_steers_the_scenario_pause_next_abort(spawn, tmp_path):
+    scenario = tmp_path / "three.json"
+    steps = [{"formation": "line"}, {"formation": "circle"}, {"formation": "line"}]
+    scenario.write_text(json.dumps({"vehicles": 4, "area": 8000, "steps": steps}))
+    launch = spawn("launch", f"--scenario={scenario}", "--group=front=1,2", "--slot-rate=10",
+                   "--control=127.0.0.1:0", "--no-log", "--json")  # fmt: skip
+    control = control_of(launch)
+    status, reply = ctl(control, "group", "back", "3", "4")
+    assert status == 0 and reply["group"] == {"back": [3, 4]}
+    said(launch, "phase 1 (line (center)) started")
+    status, reply = ctl(control, "pause")
+    assert status == 0 and reply["scenario"] == "paused"
+    said(launch, "phase 1 (line (center)) reached")
+    status, reply = ctl(control, "hold", "back")
+    assert status == 0 and set(reply["results"]) == {"3", "4"}
+    time.sleep(1.0)  # ten slots: paused between steps, the next does not start
+    assert not any("phase 2" in line for line in launch.stderr.lines)
+    assert ctl(control, "hold", "rear")[0] == 2  # no such group: bad input
+    status, reply = ctl(control, "resume")  # the held vehicles, and the scenario
+    assert status == 0 and reply["scenario"] == "flying"
+    said(launch, "phase 2 (circle (center)) started")
+    status, reply = ctl(control, "next")
+    assert status == 0 and reply["scenario"] == "flying"
+    said(launch, "phase 3 (line (center)) started")
+    status, reply = ctl(control, "abort")
+    assert status == 0 and reply["scenario"] == "aborted"
+    phases = results_of(launch)
+    assert [p["name"] for p in phases] == ["line (center)", "circle (center)", "line (center)"]
+    assert phases[0]["reached"] and phases[1]["interrupted"] and phases[2]["interrupted"]
+    assert all(p["collisions"] == 0 for p in phases)

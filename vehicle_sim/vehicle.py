@@ -277,9 +277,11 @@ class Vehicle(CommonVehicle):
         return ACCEPTED, [statustext("landed", dialect.MAV_SEVERITY_INFO), *self._touch_down(now)]
 
     def _touch_down(self, now: float) -> Reply:
-        """Down: disarmed (no hold, no pause left), said by HEARTBEAT, then EXTENDED_SYS_STATE;
-        the heartbeat first, so whoever hears it on the ground has heard it disarmed."""
+        """Down: disarmed (no hold, no pause, no goal left: armed again, it waits for an order),
+        said by HEARTBEAT, then EXTENDED_SYS_STATE; the heartbeat first, so whoever hears it on
+        the ground has heard it disarmed."""
         self._arm(False, now)
+        self.goal = None
         return [self.heartbeat(), self.extended_state()]
 
     def _set_mode(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:

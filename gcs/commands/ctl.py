@@ -55,6 +55,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="all",
         help="required; for all vehicles, --confirm all",
     )
+    takeoff = commands.add_parser(
+        str(Action.TAKEOFF), help="the vehicles landed by the operator fly again"
+    )
+    takeoff.add_argument(
+        "vehicles", nargs="*", metavar="VEHICLES", help="all (the default), a group, or ids"
+    )
+    takeoff.add_argument(
+        "--altitude", type=float, metavar="M", help="above home (default: the station's)"
+    )
     convert = commands.add_parser(str(Action.CONVERT), help="fly to a new formation from here")
     convert.add_argument("shape", help="a shape name or a slots file")
     convert.add_argument("--mode", choices=("leader", "center"), default="center")
@@ -89,6 +98,9 @@ def options(args: argparse.Namespace) -> dict:
         return found | ({"name": args.name} if action == Action.GROUP else {})
     if action == Action.KILL:
         return {"vehicles": targets(args.vehicles), "confirm": args.confirm}
+    if action == Action.TAKEOFF:
+        altitude = {} if args.altitude is None else {"altitude": args.altitude}
+        return {"vehicles": targets(args.vehicles)} | altitude
     if action == Action.CONVERT:
         given = {"shape": args.shape, "mode": args.mode}
         if args.center is not None:

@@ -22,17 +22,14 @@ from gcs.options import (
     area_of,
     station_sim,
 )
+from gcs.planning.altitude import FLIGHT_ALTITUDE_M, flight_altitude
 from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.agenda import check_commands
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
-from gcs.station.pilots.handshake import (
-    FLIGHT_ALTITUDE_M,
-    MAX_FLIGHT_ALTITUDE_M,
-    READY_TIMEOUT_S,
-)
+from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from protocol.errors import InputError, LinkError
 from protocol.link import receive_buffer_for
 from protocol.mavlink import LOST_AFTER_S
@@ -126,10 +123,7 @@ def station_config(
         raise InputError(f"--lost-after must be > 0, got {args.lost_after}")
     if not (math.isfinite(args.admit_after) and args.admit_after >= 0):
         raise InputError(f"--admit-after must be >= 0, got {args.admit_after}")
-    if not (math.isfinite(args.altitude) and 0 < args.altitude <= MAX_FLIGHT_ALTITUDE_M):
-        raise InputError(
-            f"--altitude must be > 0 and at most {MAX_FLIGHT_ALTITUDE_M:g} m, got {args.altitude}"
-        )
+    flight_altitude(args.altitude)
     if not (math.isfinite(args.ready_timeout) and args.ready_timeout > 0):
         raise InputError(f"--ready-timeout must be > 0, got {args.ready_timeout}")
     if args.min_vehicles is not None and not 2 <= args.min_vehicles <= swarm.size:

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+from gcs.planning.altitude import flight_altitude
 from gcs.planning.modes import Mode
 from protocol.errors import InputError
 
@@ -23,6 +24,7 @@ class Action(StrEnum):
     RESUME = "resume"
     LAND = "land"
     KILL = "kill"
+    TAKEOFF = "takeoff"
     CONVERT = "convert"
     RETURN = "return"
     START = "start"
@@ -33,12 +35,13 @@ class Action(StrEnum):
 
 
 COMMANDS: tuple[str, ...] = tuple(Action)
-VEHICLE_COMMANDS = (Action.HOLD, Action.RESUME, Action.LAND, Action.KILL)
+VEHICLE_COMMANDS = (Action.HOLD, Action.RESUME, Action.LAND, Action.KILL, Action.TAKEOFF)
 """The commands each vehicle answers for itself (by COMMAND_ACK where MAVLink has one)."""
 _OPTIONS: dict[Action, frozenset[str]] = {
     Action.STATUS: frozenset({"vehicles"}),
     **{command: frozenset({"vehicles"}) for command in VEHICLE_COMMANDS},
     Action.KILL: frozenset({"vehicles", "confirm"}),
+    Action.TAKEOFF: frozenset({"vehicles", "altitude"}),
     Action.CONVERT: frozenset({"vehicles", "shape", "mode", "center", "leader", "area"}),
     Action.RETURN: frozenset({"vehicles"}),
     Action.GROUP: frozenset({"name", "vehicles"}),
@@ -72,7 +75,8 @@ ACCEPTED = Answer(Result.ACCEPTED)
 class Request:
     """A checked request: `vehicles` the targets (kill: only with `confirm`, and for ALL only
     with confirm ALL as well); convert's shape, mode, center, leader (a vehicle id) and area;
-    group's name; `id` the sender's, given back in the reply."""
+    takeoff's altitude (None: the station's); group's name; `id` the sender's, given back in
+    the reply."""
 
     command: Action
     vehicles: Targets = ALL
@@ -81,6 +85,7 @@ class Request:
     center: tuple[float, float] | None = None
     leader: int | None = None
     area: float | None = None
+    altitude: float | None = None
     name: str | None = None
     id: object = None
 
@@ -103,7 +108,10 @@ def parse_request(data: object) -> Request:
         return _group(data, vehicles)
     if command == Action.CONVERT:
         return _convert(data, vehicles)
-    return Request(command, vehicles, id=data.get("id"))
+    altitude = data.get("altitude")
+    if altitude is not None:
+        altitude = flight_altitude(altitude, f"{command}: altitude")
+    return Request(command, vehicles, altitude=altitude, id=data.get("id"))
 
 
 def _targets(value: object, command: Action) -> Targets:

@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from gcs.evaluation.report import SimParams
+from gcs.planning.altitude import FLIGHT_ALTITUDE_M
 from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
-from gcs.station.pilots.handshake import FLIGHT_ALTITUDE_M, READY_TIMEOUT_S
+from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
 from vehicle_sim.rates import setpoint_period_for

@@ -38,8 +38,10 @@ CALL_TIMEOUT_S = ANSWER_TIMEOUT_S + 5.0
 """A caller waits this long for the station's reply (a station stalled answers none)."""
 MAX_WAITING = 64
 """More requests waiting to be taken are refused at once: a flood must not grow the queue."""
-LEFT_BY = {Action.LAND: "landed by the operator", Action.KILL: "motors stopped by the operator"}
-"""Vehicles told to land or stopped leave the formation; the rest fly on (`LossPolicy`)."""
+LANDED = "landed by the operator"
+LEFT_BY = {Action.LAND: LANDED, Action.KILL: "motors stopped by the operator"}
+"""Vehicles told to land or stopped leave the formation; the rest fly on (`LossPolicy`). Those
+landed may take off again."""
 
 
 @dataclass
@@ -188,6 +190,9 @@ class Operator:
         """The vehicles a request names: ALL (those flying, or before the first plan those
         present), a group's, or the ids given."""
         vehicles = request.vehicles
+        if vehicles == ALL and request.command == Action.TAKEOFF:
+            landed = [key for key, why in self.roster.left_out.items() if why == LANDED]
+            return sorted({*self._flying(), *landed})
         if vehicles == ALL:
             return self._flying() or self.swarm.present()
         if isinstance(vehicles, str):
@@ -212,6 +217,7 @@ class Operator:
                 self._act(pending, key, now)
             if action == Action.RESUME:
                 self.agenda.paused = False
+                return {"scenario": self.agenda.state}
             if len(self._flying()) < self.roster.minimum and self.roster.members:
                 self.agenda.abort()  # too few left to fly: the run ends, it does not fail
                 return {"scenario": self.agenda.state}
@@ -225,13 +231,22 @@ class Operator:
         return {"scenario": self._scenario(action)}
 
     def _act(self, pending: _Pending, key: VehicleId, now: float) -> None:
-        """One vehicle's hold, resume, land or kill, through its pilot."""
+        """One vehicle's hold, resume, land, kill or takeoff, through its pilot."""
         action = pending.request.command
-        problem = self._cannot_act(key)
+        taking_off = action == Action.TAKEOFF
+        problem = self._cannot_take_off(key) if taking_off else self._cannot_act(key)
         if problem is not None:
             pending.answers[key] = Answer(Result.REFUSED, problem)
             return
-        awaited = self.pilots.act(key, action, now)
+        if taking_off and key not in self.roster.left_out:
+            pending.answers[key] = ACCEPTED  # flying already
+            return
+        if taking_off:
+            self.roster.take_back(key)
+            altitude = pending.request.altitude or self.roster.config.altitude
+            awaited = self.pilots.take_off(key, altitude, now)
+        else:
+            awaited = self.pilots.act(key, action, now)
         if action in LEFT_BY:
             self.roster.leave(key, LEFT_BY[action], now)
         if awaited is None:
@@ -249,6 +264,18 @@ class Operator:
             return f"left out: {self.roster.left_out[key]}"
         if not vehicle.armed:
             return "not armed"
+        return None
+
+    def _cannot_take_off(self, key: VehicleId) -> str | None:
+        """Only a vehicle the operator landed takes off again (one flying has nothing to do)."""
+        vehicle = self.swarm.vehicles.get(key)
+        if vehicle is None:
+            return "no such vehicle"
+        if vehicle.lost:
+            return "lost"
+        left = self.roster.left_out.get(key)
+        if left is not None and left != LANDED:
+            return f"left out: {left}"
         return None
 
     def _move_swarm(self, request: Request, targets: list[VehicleId]) -> dict[VehicleId, Answer]:

@@ -147,6 +147,12 @@ class Roster:
         if key in self.robot and key not in self.lost:
             self.lost[key] = now
 
+    def take_back(self, key: VehicleId) -> None:
+        """A vehicle that left (landed by the operator) may fly again: a member still if the
+        phase was not planned again without it, else it is admitted as any vehicle that joins."""
+        self.left_out.pop(key, None)
+        self.lost.pop(key, None)
+
     def tell_waiting(self, now: float) -> None:
         """Each time a vehicle on its way to flight (or to the ground) waits for something it
         was not said to wait for in the last REPEAT_S (an autopilot that boots alternates
@@ -175,10 +181,9 @@ class Roster:
         return now - vehicle.found_s >= admit_delay(self.config.admit_after_s, vehicle.losses)
 
     def admit(self, now: float) -> None:
-        """Admit steady candidates once armed and with a fresh state, while there is room."""
+        """Admit steady candidates once ready to fly (`Pilot.ready`), while there is room."""
         for key in self.candidates(now)[: self.room()]:
-            vehicle = self.swarm.vehicles[key]
-            if vehicle.armed and vehicle.state is not None:
+            if self.pilots.ready(key):
                 self.admitted[key] = now
                 self._event(VehicleAdmitted(key))
 

@@ -104,6 +104,10 @@ class Pilots:
         """`Pilot.act` by the vehicle's pilot."""
         return self.of(key).act(self._swarm.vehicles[key], action, now)
 
+    def take_off(self, key: VehicleId, altitude: float, now: float) -> int | None:
+        """`Pilot.take_off` by the vehicle's pilot."""
+        return self.of(key).take_off(self._swarm.vehicles[key], altitude, now)
+
     def landed(self, key: VehicleId) -> bool:
         """`Pilot.landed` by the vehicle's pilot."""
         return self.of(key).landed(self._swarm.vehicles[key])

@@ -14,10 +14,6 @@ from dataclasses import dataclass
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.messages import FORCE_DISARM, command_long, result_name
 
-FLIGHT_ALTITUDE_M = 10.0
-"""Stock autopilots take off to this many metres above their home and fly the formation there."""
-MAX_FLIGHT_ALTITUDE_M = 500.0
-"""A flight altitude beyond this is a typing error, not a formation flight."""
 COMMAND_RETRY_S = 1.0
 """An unacknowledged (or temporarily refused) command is sent again this often."""
 READY_TIMEOUT_S = 180.0

@@ -128,14 +128,17 @@ class Hosted(Pilot):
         encoder = dialect.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=VEHICLE_COMPID)
         if self._signing_key is not None:
             sign_outgoing(encoder, self._signing_key, vehicle.network, time.time())
-        handshake = Handshake(
-            self.mode, self.steps(briefing.altitude), briefing.altitude, briefing.ready_s, now
-        )
+        handshake = self._handshake(briefing.altitude, now)
         hosted = Model(vehicle, model, handshake, encoder, model.position.copy())
         self.vehicles[vehicle.id] = hosted
         for request in stream_requests(vehicle.sysid):  # again: a PX4 had no need to be asked
             self.networks.send(request, vehicle.id)
         return [(vehicle.id, hosted.packed(model.last_state))]
+
+    def _handshake(self, altitude: float, now: float) -> Handshake:
+        """The steps to flight at altitude, from now."""
+        ready_s = self.briefing.ready_s
+        return Handshake(self.mode, self.steps(altitude), altitude, ready_s, now)
 
     def drop(self, key: VehicleId) -> None:
         self.vehicles.pop(key, None)
@@ -171,6 +174,14 @@ class Hosted(Pilot):
             hosted.handshake.land(now)
             return dialect.MAV_CMD_NAV_LAND
         hosted.handshake.kill(now)
+        return dialect.MAV_CMD_COMPONENT_ARM_DISARM
+
+    def take_off(self, vehicle: Tracked, altitude: float, now: float) -> int:
+        """Its steps to flight again, to altitude; answered by its arming's COMMAND_ACK."""
+        hosted = self.vehicles[vehicle.id]
+        hosted.handshake = self._handshake(altitude, now)
+        if vehicle.placed is not None:
+            hosted.setpoint = np.array(vehicle.placed, dtype=float)
         return dialect.MAV_CMD_COMPONENT_ARM_DISARM
 
     def landed(self, vehicle: Tracked) -> bool:
@@ -263,9 +274,9 @@ class Hosted(Pilot):
     def _stream(self, hosted: Model, now: float, force: bool = False) -> None:
         if force or now - hosted.sent_s >= SETPOINT_PERIOD_S:
             x, y = (float(v) for v in hosted.setpoint)
-            briefing = self.briefing
+            altitude = hosted.handshake.altitude
             setpoint = global_position_target(
-                hosted.model.sysid, briefing.origin, x, y, briefing.altitude
+                hosted.model.sysid, self.briefing.origin, x, y, altitude
             )
             self.networks.send(setpoint, hosted.vehicle.id)
             hosted.sent_s = now

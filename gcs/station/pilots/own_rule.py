@@ -46,7 +46,7 @@ class OwnRule(Pilot):
         self._asked: dict[VehicleId, float] = {}
         self._commanded: dict[VehicleId, Asked] = {}
         self._grounded: set[VehicleId] = set()
-        """Told to land or stop: never armed again (until lost and found anew)."""
+        """Told to land or stop: not armed again (until taken off, or lost and found anew)."""
 
     def ask(self, vehicle: Tracked, now: float) -> None:
         """Arm it, and ask for a state if it sent none, every REQUEST_PERIOD_S until it answers.
@@ -82,10 +82,19 @@ class OwnRule(Pilot):
         number, params = OPERATOR_COMMANDS[action]
         if action in (Action.LAND, Action.KILL):
             self._grounded.add(vehicle.id)
-        message = command_long(vehicle.sysid, number, *params)
+        return self._tell(vehicle, command_long(vehicle.sysid, number, *params), now)
+
+    def take_off(self, vehicle: Tracked, altitude: float, now: float) -> int:
+        """Armed again (it flies on the plane: the altitude is not its yet)."""
+        self._grounded.discard(vehicle.id)
+        arm = command_long(vehicle.sysid, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        return self._tell(vehicle, arm, now)
+
+    def _tell(self, vehicle: Tracked, message: MAVLinkMessage, now: float) -> int:
+        """Send an operator's command, again until it is answered (`service`)."""
         self._commanded[vehicle.id] = Asked(message, now, now)
         self.networks.send(message, vehicle.id)
-        return number
+        return message.command
 
     def landed(self, vehicle: Tracked) -> bool:
         return not vehicle.armed

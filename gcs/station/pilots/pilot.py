@@ -9,7 +9,8 @@ from typing import ClassVar
 
 from gcs.control.requests import Action
 from gcs.evaluation.report import SimParams
-from gcs.station.pilots.handshake import FLIGHT_ALTITUDE_M, READY_TIMEOUT_S
+from gcs.planning.altitude import FLIGHT_ALTITUDE_M
+from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from gcs.station.swarm import Tracked, VehicleKind
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, VehicleId
@@ -83,6 +84,11 @@ class Pilot(ABC):
         """The operator's hold, resume, land or kill for this vehicle: the MAV_CMD whose
         COMMAND_ACK answers it (the pilot sends it, and again until the answer comes), or None:
         the station did it itself."""
+
+    @abstractmethod
+    def take_off(self, vehicle: Tracked, altitude: float, now: float) -> int | None:
+        """The operator's takeoff of a vehicle landed: to flight again, at altitude metres above
+        its home; the MAV_CMD whose COMMAND_ACK answers it, as `act`."""
 
     def landed(self, vehicle: Tracked) -> bool:
         """Whether a vehicle told to land is down and disarmed (or will not be)."""
