@@ -21,8 +21,8 @@ from protocol.link import Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import position_target
 from vehicle_sim.autopilot import MAX_SPEED, PlainConfig, PlainVehicle
+from vehicle_sim.fence import Fence
 from vehicle_sim.firmware import ARDUPILOT, PX4, PX4_BOOT_S, PX4_HOLD, PX4_OFFBOARD
-from vehicle_sim.setpoints import Arena
 
 START = (10.0, 20.0)
 GOAL = (40.0, 60.0)  # 50 m away: 3-4-5
@@ -314,7 +314,7 @@ def local_setpoint(**fields):
     [
         (local_setpoint(x=math.nan), "not a finite position"),
         (local_setpoint(yaw=math.inf), "not a finite position"),
-        (setpoint(900.0, 0.0), "(900.0, 0.0) outside the arena"),
+        (setpoint(900.0, 0.0), "(900.0, 0.0) outside the fence"),
         (local_setpoint(coordinate_frame=dialect.MAV_FRAME_BODY_NED), "frame 8"),
         (local_setpoint(type_mask=0b110111000111), "type_mask 3527"),  # velocity
     ],
@@ -362,10 +362,10 @@ def test_geodetic_setpoints_it_cannot_fly_are_refused_with_statustext(fields, re
     assert text.text.startswith(f"setpoint refused: {reason}")
 
 
-def test_a_geodetic_setpoint_outside_the_arena_is_refused():
-    vehicle = flying(1.0, arena=Arena((-50.0, -50.0), (50.0, 50.0)))
+def test_a_geodetic_setpoint_outside_the_fence_is_refused():
+    vehicle = flying(1.0, fence=Fence.rectangle((-50.0, -50.0), (50.0, 50.0)))
     [text] = send(vehicle, global_setpoint(60.0, 0.0), 1.05)
-    assert text.text == "setpoint refused: (60.0, 0.0) outside the arena"
+    assert text.text == "setpoint refused: (60.0, 0.0) outside the fence"
 
 
 # -- no knowledge of our dialect -----------------------------------------------------------------
@@ -425,7 +425,7 @@ def test_ardupilot_refuses_a_mode_it_does_not_have_as_failed():
         ({"max_speed": math.nan}, "--max-speed must be a finite m/s > 0, got nan"),
         ({"setpoint_timeout_s": -1.0}, "--setpoint-timeout must be a finite number of seconds"),
         ({"sysid": 251}, "vehicle system id must be in 1..250, got 251"),
-        ({"start": (900.0, 0.0)}, "start (900.0, 0.0) is outside the arena"),
+        ({"start": (900.0, 0.0)}, "start (900.0, 0.0) is outside the fence"),
     ],
 )
 def test_a_configuration_it_cannot_fly_is_refused(config, problem):

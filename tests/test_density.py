@@ -25,7 +25,8 @@ from protocol.link import DATAGRAM_COST_BYTES, RECV_BUFFER_BYTES, Link, receive_
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, dialect
 from vehicle_sim import paper
 from vehicle_sim.command import plain_config, vehicle_config
-from vehicle_sim.options import arena, default_starts
+from vehicle_sim.fence import Fence
+from vehicle_sim.options import default_starts, fence
 from vehicle_sim.params import RuleParams
 from vehicle_sim.rates import (
     SLOT_RATES,
@@ -115,17 +116,17 @@ def test_a_vehicle_of_a_large_swarm_flies_in_the_scaled_arena_from_the_launchers
     )
     assert np.array_equal(default_starts(args, range(201, 251)), starts[200:])
     low, high = paper.arena_for(n)
-    assert (arena(args).low, arena(args).high) == (low, high)
+    assert fence(args) == Fence.rectangle(low, high)
     far = tuple(starts.max(axis=0))  # past the 15-vehicle arena's 700 m
-    assert vehicle_config(args, 250, far).arena.contains(*far) and max(far) > 700
+    assert vehicle_config(args, 250, far).fence.contains(*far) and max(far) > 700
     alone = build_parser().parse_args(["vehicles", "--count=1"])
-    with pytest.raises(InputError, match="outside the arena"):
+    with pytest.raises(InputError, match="outside the fence"):
         vehicle_config(alone, 1, far)
 
 
 def test_an_arena_corner_given_overrides_the_scaled_one():
     args = build_parser().parse_args(["vehicle", "--sysid=1", "--vehicles=60", "--arena-max=50,60"])
-    assert (arena(args).low, arena(args).high) == (paper.arena_for(60)[0], (50.0, 60.0))
+    assert fence(args) == Fence.rectangle(paper.arena_for(60)[0], (50.0, 60.0))
 
 
 def test_the_slot_rate_by_default_keeps_the_swarms_decisions_bounded():

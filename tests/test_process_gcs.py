@@ -83,7 +83,7 @@ def test_a_port_in_use_is_one_clear_line(spawn):
         (["vehicle", "--sysid=1", "--network=16"], "network must be in 0..15"),
         (["vehicle", "--sysid=0"], "1..250"),
         (["vehicle", "--sysid=251"], "1..250"),
-        (["vehicle", "--sysid=1", "--start=900,0"], "outside the arena"),
+        (["vehicle", "--sysid=1", "--start=900,0"], "outside the fence"),
         (["vehicle", "--sysid=1", "--slot-rate=0"], "--slot-rate must be > 0"),
         (["vehicle", "--sysid=1", "--signing-key=abc"], "signing key"),
         (["vehicle", "--sysid=1", "--arena-min=5,5", "--arena-max=0,0"], "arena"),

@@ -100,7 +100,7 @@ def test_it_announces_itself_and_answers_over_udp_with_its_options(spawn, hub):
     assert interval.interval_us == 50_000  # --telemetry-rate=20
     hub.send(position_target(7, 60.0, 0.0), to=7)
     refusal = of_type(receive(hub, lambda g: of_type(g, "STATUSTEXT")), "STATUSTEXT")
-    assert "outside the arena" in refusal[0].text  # --arena-max=50,50
+    assert "outside the fence" in refusal[0].text  # --arena-max=50,50
     report = vehicle.report()
     assert report["position"] == list(START) and report["refused"] == {"setpoint": 1}
 

@@ -21,9 +21,9 @@ from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, d
 from protocol.messages import heartbeat, position_target
 from protocol.signing import Parser
 from vehicle_sim.failsafe import FailsafeTimes
+from vehicle_sim.fence import Fence
 from vehicle_sim.params import RuleParams
 from vehicle_sim.process import open_link, serve, until_stopped
-from vehicle_sim.setpoints import Arena
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 START = (10.0, 20.0)
@@ -39,7 +39,7 @@ SET_INTERVAL = dialect.MAV_CMD_SET_MESSAGE_INTERVAL
 GET_INTERVAL = dialect.MAV_CMD_GET_MESSAGE_INTERVAL
 POSITION_ID = dialect.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 ARMED_FLAG = dialect.MAV_MODE_FLAG_SAFETY_ARMED
-SMALL_ARENA = Arena((-50.0, -50.0), (50.0, 50.0))
+SMALL_ARENA = Fence.rectangle((-50.0, -50.0), (50.0, 50.0))
 
 
 def wire(msg, sysid: int = GCS_SYSID, compid: int = GCS_COMPID):
@@ -162,7 +162,7 @@ def test_its_report_is_its_exact_state_as_json():
         {"slot_rate": 0.0},
         {"telemetry_rate": math.nan},
         {"start": (800.0, 0.0)},
-        {"start": (0.0, 60.0), "arena": SMALL_ARENA},
+        {"start": (0.0, 60.0), "fence": SMALL_ARENA},
     ],
 )
 def test_a_configuration_it_cannot_fly_is_refused(config):
@@ -176,7 +176,7 @@ def test_a_configuration_it_cannot_fly_is_refused(config):
 )
 def test_an_empty_or_endless_arena_is_refused(low, high):
     with pytest.raises(InputError):
-        Arena(low, high)
+        Fence.rectangle(low, high)
 
 
 # -- what MAVSDK and MAVProxy ask on connecting --------------------------------------------------
@@ -475,15 +475,15 @@ def setpoint_with(**fields):
         (setpoint_with(x=math.nan), "not a finite position"),
         (setpoint_with(z=math.inf), "not a finite position"),
         (setpoint_with(yaw=math.nan), "not a finite position"),
-        (setpoint_with(x=60.0, y=0.0), "(60.0, 0.0) outside the arena"),
-        (setpoint_with(x=0.0, y=-50.5), "(0.0, -50.5) outside the arena"),
+        (setpoint_with(x=60.0, y=0.0), "(60.0, 0.0) outside the fence"),
+        (setpoint_with(x=0.0, y=-50.5), "(0.0, -50.5) outside the fence"),
         (setpoint_with(type_mask=3527), "type_mask 3527"),  # velocity
         (setpoint_with(coordinate_frame=dialect.MAV_FRAME_BODY_NED), "frame 8"),
     ],
     ids=["nan", "inf-z", "nan-yaw", "outside-x", "outside-y", "velocity-mask", "body-frame"],
 )
 def test_setpoints_it_cannot_fly_are_refused_with_statustext(setpoint, reason):
-    vehicle = arm(make(arena=SMALL_ARENA))
+    vehicle = arm(make(fence=SMALL_ARENA))
     replies = send(vehicle, setpoint)
     assert types(replies) == ["STATUSTEXT"]  # no pending state, no echo
     assert texts(replies)[0].startswith(f"setpoint refused: {reason}")
@@ -493,7 +493,7 @@ def test_setpoints_it_cannot_fly_are_refused_with_statustext(setpoint, reason):
 
 
 def test_a_setpoint_on_the_arena_edge_is_taken():
-    vehicle = make(arena=SMALL_ARENA)
+    vehicle = make(fence=SMALL_ARENA)
     assert types(send(vehicle, position_target(1, 50.0, -50.0))) == [
         "FORMATION_STATE",
         "POSITION_TARGET_LOCAL_NED",
@@ -628,12 +628,12 @@ def test_orders_from_a_vehicle_are_refused():
         (follow(2, 251, -20.0, 0.0, phase=2), "reference 251"),
         (follow(2, 1, math.nan, 0.0, phase=2), "offset not finite"),
         (follow(2, 1, 0.0, -math.inf, phase=2), "offset not finite"),
-        (follow(2, 0, 60.0, 0.0, phase=2), "goal outside the arena"),
+        (follow(2, 0, 60.0, 0.0, phase=2), "goal outside the fence"),
     ],
     ids=["itself", "not-a-vehicle", "nan", "inf", "outside"],
 )
 def test_follow_orders_it_cannot_fly_are_refused_with_statustext(order, reason):
-    vehicle = make(2, arena=SMALL_ARENA)
+    vehicle = make(2, fence=SMALL_ARENA)
     replies = send(vehicle, order)
     assert texts(replies) == [f"follow refused: {reason}"] and len(replies) == 1
     assert vehicle.goal is None and vehicle.refused == {"follow": 1}

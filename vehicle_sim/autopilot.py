@@ -243,14 +243,14 @@ class PlainVehicle(CommonVehicle):
         if self.firmware.holds and frame not in self.firmware.local_frames:
             return self._hold(now)  # (measured: ArduCopter drops it, and stops and holds)
         if frame == dialect.MAV_FRAME_LOCAL_NED or frame not in self.firmware.local_frames:
-            problem = setpoint_problem(msg, self.config.arena)
+            problem = setpoint_problem(msg, self.config.fence)
         else:
             problem = _motion_problem(msg)
         if problem is not None:
             return self._refuse("setpoint", problem)
         target, altitude = local_target(msg, self.position, self.altitude, self.heading)
-        if not self.config.arena.contains(float(target[0]), float(target[1])):
-            return self._refuse("setpoint", f"({target[0]:.1f}, {target[1]:.1f}) outside the arena")
+        if not self.config.fence.contains(float(target[0]), float(target[1])):
+            return self._refuse("setpoint", f"({target[0]:.1f}, {target[1]:.1f}) outside the fence")
         return self._take(msg, target, altitude, now, target_echo)
 
     def _on_global_setpoint(self, msg: MAVLinkMessage, now: float) -> Reply:
@@ -261,8 +261,8 @@ class PlainVehicle(CommonVehicle):
             return self._refuse("setpoint", problem)
         latitude, longitude = msg.lat_int / DEGREES_E7, msg.lon_int / DEGREES_E7
         north, east, _ = to_local(self.config.origin, latitude, longitude)
-        if not self.config.arena.contains(float(north), float(east)):
-            return self._refuse("setpoint", f"({north:.1f}, {east:.1f}) outside the arena")
+        if not self.config.fence.contains(float(north), float(east)):
+            return self._refuse("setpoint", f"({north:.1f}, {east:.1f}) outside the fence")
         altitude = msg.alt  # GLOBAL_RELATIVE_ALT_INT: above home, which is on the ground
         if msg.coordinate_frame == dialect.MAV_FRAME_GLOBAL_INT:
             altitude -= self.config.origin.altitude  # above mean sea level

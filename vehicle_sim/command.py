@@ -24,9 +24,9 @@ from vehicle_sim.options import (
     add_rule_options,
     add_swarm_options,
     add_vehicle_options,
-    arena,
     default_starts,
     failsafe_times,
+    fence,
     point,
     rule_params,
     slot_rate,
@@ -60,7 +60,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def add_flight_options(parser: argparse.ArgumentParser) -> None:
     """What every simulated vehicle takes (`formation vehicle` and `formation vehicles`): its
-    seed, telemetry, arena, origin, clocks, failsafe and rule."""
+    seed, telemetry, fence, origin, clocks, failsafe and rule."""
     add_vehicle_options(parser)
     add_swarm_options(parser)
     add_origin_option(parser)
@@ -112,7 +112,7 @@ def _common(args: argparse.Namespace, sysid: int, start) -> dict:
         "sysid": sysid,
         "start": (float(start[0]), float(start[1])),
         "telemetry_rate": telemetry_rate(args, swarm_size(args)),
-        "arena": arena(args),
+        "fence": fence(args),
         "origin": args.origin,
         "network": args.network,
     }

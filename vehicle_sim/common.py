@@ -26,7 +26,8 @@ from protocol.mavlink import (
     vehicle_id,
 )
 from protocol.messages import heartbeat, statustext
-from vehicle_sim.setpoints import Arena
+from vehicle_sim.fence import Fence
+from vehicle_sim.paper import arena_fence
 
 MIN_TELEMETRY_INTERVAL_US = 10_000
 """SET_MESSAGE_INTERVAL below 10 ms (above 100 Hz) is refused."""
@@ -62,14 +63,14 @@ Reply = list[MAVLinkMessage]
 @dataclass(frozen=True)
 class CommonConfig:
     """sysid: MAVLink system id; start: position at boot (local metres, x north, y east);
-    telemetry_rate: position telemetry per second; arena: where setpoints may lie; origin: the
+    telemetry_rate: position telemetry per second; fence: where setpoints may lie; origin: the
     geodetic point at local (0, 0); network: the MAVLink network it is on, where the station
     serves several (docs/processes.md, "Several networks")."""
 
     sysid: int
     start: tuple[float, float]
     telemetry_rate: float = DEFAULT_TELEMETRY_RATE
-    arena: Arena = field(default_factory=Arena)
+    fence: Fence = field(default_factory=arena_fence)
     origin: Origin = DEFAULT_ORIGIN
     network: int = 0
 
@@ -79,8 +80,8 @@ class CommonConfig:
         check_rate("telemetry rate", self.telemetry_rate)
         if not 0 <= self.network < MAX_NETWORKS:
             raise InputError(f"network must be in 0..{MAX_NETWORKS - 1}, got {self.network}")
-        if not self.arena.contains(*self.start):
-            raise InputError(f"start {self.start} is outside the arena")
+        if not self.fence.contains(*self.start):
+            raise InputError(f"start {self.start} is outside the fence")
 
     @property
     def vehicle_id(self) -> int:

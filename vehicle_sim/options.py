@@ -25,6 +25,7 @@ from protocol.signing import key_from_hex
 from vehicle_sim import paper
 from vehicle_sim.autopilot import MAX_SPEED
 from vehicle_sim.failsafe import FailsafeTimes
+from vehicle_sim.fence import Fence, load_fence
 from vehicle_sim.firmware import ARDUPILOT_BOOT_S, FIRMWARES, PX4_BOOT_S
 from vehicle_sim.params import RuleParams
 from vehicle_sim.rates import (
@@ -36,7 +37,6 @@ from vehicle_sim.rates import (
     slot_rate_for,
     telemetry_rate_for,
 )
-from vehicle_sim.setpoints import Arena
 
 
 def point(text: str) -> np.ndarray:
@@ -220,8 +220,8 @@ def size_at_least(n: int, least: int) -> int:
 
 
 def add_swarm_options(parser: argparse.ArgumentParser) -> None:
-    """--vehicles, the swarm a vehicle flies in, and the arena, by default the paper's scaled to
-    the swarm (`vehicle_sim.paper.arena_for`)."""
+    """--vehicles, the swarm a vehicle flies in, and its fence: --fence, or the arena, by default
+    the paper's scaled to the swarm (`vehicle_sim.paper.arena_for`)."""
     add_size_option(
         parser,
         paper.VEHICLES,
@@ -238,6 +238,12 @@ def add_swarm_options(parser: argparse.ArgumentParser) -> None:
             help=f"a corner of the arena (default {corner[0]:g},{corner[1]:g} scaled by "
             f"sqrt(N / {paper.VEHICLES}))",
         )
+    parser.add_argument(
+        "--fence",
+        metavar="FILE",
+        help="the geofence instead of the arena: a polygon in local metres or a GeoJSON polygon "
+        "in longitude, latitude, and a ceiling (docs/faults.md#the-geofence)",
+    )
 
 
 def swarm_size(args: argparse.Namespace) -> int:
@@ -245,12 +251,16 @@ def swarm_size(args: argparse.Namespace) -> int:
     return size_at_least(args.vehicles, 1)
 
 
-def arena(args: argparse.Namespace) -> Arena:
-    """The arena the swarm options describe."""
+def fence(args: argparse.Namespace) -> Fence:
+    """The fence the swarm options describe: --fence's, else the arena's rectangle."""
+    if args.fence is not None:
+        if args.arena_min is not None or args.arena_max is not None:
+            raise InputError("--fence replaces the arena: give --fence or --arena-min/max")
+        return load_fence(args.fence, args.origin)
     low, high = paper.arena_for(swarm_size(args))
     low = low if args.arena_min is None else args.arena_min
     high = high if args.arena_max is None else args.arena_max
-    return Arena(tuple(map(float, low)), tuple(map(float, high)))
+    return Fence.rectangle(tuple(map(float, low)), tuple(map(float, high)))
 
 
 def default_starts(args: argparse.Namespace, sysids: range) -> np.ndarray:

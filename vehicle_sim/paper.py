@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from protocol.errors import InputError
+from vehicle_sim.fence import Fence
 
 VEHICLES = 15
 AREA = 28800.0
@@ -52,6 +53,11 @@ def far_center_for(n: int) -> tuple[float, float]:
 def arena_for(n: int) -> tuple[tuple[float, float], tuple[float, float]]:
     """The arena's corners (low, high) around the start square of n vehicles."""
     return _scaled(ARENA_LOW, n), _scaled(ARENA_HIGH, n)
+
+
+def arena_fence(n: int = VEHICLES) -> Fence:
+    """The arena of n vehicles as their fence, when none is given."""
+    return Fence.rectangle(*arena_for(n))
 
 
 def _scaled(point: tuple[float, float], n: int) -> tuple[float, float]:

@@ -1,43 +1,23 @@
 """The setpoints a simulated vehicle follows: SET_POSITION_TARGET_LOCAL_NED in the local frame,
-position only (with or without yaw), finite and inside its arena; and the POSITION_TARGET_LOCAL_NED
+position only (with or without yaw), finite and inside its fence; and the POSITION_TARGET_LOCAL_NED
 that confirms one, as autopilots report it."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from protocol.errors import InputError
 from protocol.mavlink import (
     TYPE_MASK_POSITION_ONLY,
     TYPE_MASK_POSITION_YAW,
     MAVLinkMessage,
     dialect,
 )
-from vehicle_sim import paper
+from vehicle_sim.fence import Fence
 
 SETPOINT_MASKS = (TYPE_MASK_POSITION_ONLY, TYPE_MASK_POSITION_YAW)
 
 
-@dataclass(frozen=True)
-class Arena:
-    """The rectangle setpoints must lie in (default: the paper's arena)."""
-
-    low: tuple[float, float] = paper.ARENA_LOW
-    high: tuple[float, float] = paper.ARENA_HIGH
-
-    def __post_init__(self) -> None:
-        corners = (*self.low, *self.high)
-        if not all(math.isfinite(v) for v in corners):
-            raise InputError(f"arena corners must be finite, got {self.low} and {self.high}")
-        if not (self.low[0] < self.high[0] and self.low[1] < self.high[1]):
-            raise InputError(f"arena: min {self.low} must be below max {self.high}")
-
-    def contains(self, x: float, y: float) -> bool:
-        return self.low[0] <= x <= self.high[0] and self.low[1] <= y <= self.high[1]
-
-
-def setpoint_problem(msg: MAVLinkMessage, arena: Arena) -> str | None:
+def setpoint_problem(msg: MAVLinkMessage, fence: Fence) -> str | None:
     """Why a SET_POSITION_TARGET_LOCAL_NED cannot be flown (None: it can)."""
     if msg.coordinate_frame != dialect.MAV_FRAME_LOCAL_NED:
         return f"frame {msg.coordinate_frame}, only MAV_FRAME_LOCAL_NED"
@@ -45,8 +25,8 @@ def setpoint_problem(msg: MAVLinkMessage, arena: Arena) -> str | None:
         return f"type_mask {msg.type_mask}, only 3576 or 2552"
     if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z, msg.yaw)):
         return "not a finite position"
-    if not arena.contains(msg.x, msg.y):
-        return f"({msg.x:.1f}, {msg.y:.1f}) outside the arena"
+    if not fence.contains(msg.x, msg.y):
+        return f"({msg.x:.1f}, {msg.y:.1f}) outside the fence"
     return None
 
 

@@ -119,6 +119,10 @@ class Vehicle(CommonVehicle):
         """A FORMATION_TICK asked for this slot's decision and it is not made yet."""
         self.paused = False
         """Held where it is by its ground station (MAV_CMD_DO_PAUSE_CONTINUE) until continued."""
+        self.at_fence = False
+        """Held at its fence: its last move would have left it (none made since)."""
+        self._fence_news: tuple[float, float] | None = None
+        """Where it came to hold at its fence, until that is told."""
         self._handlers |= {
             "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
             "FORMATION_FOLLOW": self._on_follow,
@@ -179,7 +183,7 @@ class Vehicle(CommonVehicle):
     def _on_setpoint(self, msg: MAVLinkMessage, now: float) -> Reply:
         if not self._for_me(msg):
             return []
-        problem = setpoint_problem(msg, self.config.arena)
+        problem = setpoint_problem(msg, self.config.fence)
         if problem is not None:
             return self._refuse("setpoint", problem)
         self.failsafe.streamed(now)
@@ -207,8 +211,8 @@ class Vehicle(CommonVehicle):
             return self._refuse("follow", f"reference {vehicle_name(reference)}")
         if not (math.isfinite(msg.offset_x) and math.isfinite(msg.offset_y)):
             return self._refuse("follow", "offset not finite")
-        if reference == 0 and not self.config.arena.contains(msg.offset_x, msg.offset_y):
-            return self._refuse("follow", "goal outside the arena")
+        if reference == 0 and not self.config.fence.contains(msg.offset_x, msg.offset_y):
+            return self._refuse("follow", "goal outside the fence")
         self.newest_phase = msg.phase
         self.failsafe.followed()
         goal = Goal(msg.phase, reference, (msg.offset_x, msg.offset_y))
@@ -295,13 +299,22 @@ class Vehicle(CommonVehicle):
 
     def watchdog(self, now: float) -> Reply:
         """The failsafe's timeouts, to be checked every turn of the loop: what to broadcast
-        on holding, or on landing (STATUSTEXT, then `_touch_down`)."""
+        on holding, or on landing (STATUSTEXT, then `_touch_down`), and on coming to hold at its
+        fence."""
         transition = self.failsafe.check(now) if self.armed else None
+        told = self._fence_told()
         if transition is None:
-            return []
+            return told
         if not transition.land:
-            return _told(transition)
-        return _told(transition) + self._touch_down(now)
+            return told + _told(transition)
+        return told + _told(transition) + self._touch_down(now)
+
+    def _fence_told(self) -> Reply:
+        """A STATUSTEXT once it came to hold at its fence."""
+        if self._fence_news is None:
+            return []
+        (x, y), self._fence_news = self._fence_news, None
+        return [statustext(f"fence: holding at ({x:.1f}, {y:.1f})", dialect.MAV_SEVERITY_WARNING)]
 
     def _resume(self, now: float) -> Reply:
         """An accepted order ends a hold (once the ground station is heard again)."""
@@ -333,6 +346,12 @@ class Vehicle(CommonVehicle):
         """Make the slot's move (the rule's, or none if it was not consulted); returns the
         FORMATION_STATE that announces it."""
         flags = inputs.flags
+        breach = move.any() and not self.config.fence.contains(*(self.position + move))
+        if breach and not self.at_fence:
+            self._fence_news = (float(self.position[0]), float(self.position[1]))
+        if breach:
+            move = np.zeros(2)  # a breach is not flown: it holds at its fence
+        self.at_fence = breach or (self.at_fence and not move.any())
         if inputs.goal is not None:
             fixed = np.array([self.goal.reference == 0])
             self._held = bool(holds(np.array([arrived]), fixed, self.config.rule)[0])

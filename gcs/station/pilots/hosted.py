@@ -46,7 +46,7 @@ from gcs.station.swarm import Tracked
 from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect
 from protocol.messages import global_position_target, stream_requests
 from protocol.signing import keep_fresh, sign_outgoing
-from vehicle_sim.setpoints import Arena
+from vehicle_sim.fence import Fence
 from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
 
 KIND_WAIT_S = 2.5
@@ -58,8 +58,8 @@ it unless the latest setpoint is under 0.5 s old."""
 AT_SETPOINT_M = 0.05
 """Lockstep: a hosted vehicle is at its setpoint within this distance (GLOBAL_POSITION_INT's
 1e-7 degrees are 1.1 cm; LOCAL_POSITION_NED's float32, under a millimetre in the arena)."""
-MODEL_ARENA = Arena((-1e7, -1e7), (1e7, 1e7))
-"""A model refuses no setpoint its autopilot would take: the autopilot checks its own arena."""
+MODEL_FENCE = Fence.rectangle((-1e7, -1e7), (1e7, 1e7))
+"""A model refuses no setpoint its autopilot would take: the autopilot checks its own fence."""
 KEPT = ("FORMATION_STATE", "POSITION_TARGET_LOCAL_NED")
 """The models' answers the station uses: their states, and their echoes of setpoint orders."""
 
@@ -117,7 +117,7 @@ class Hosted(Pilot):
         config = VehicleConfig(
             vehicle.sysid,
             vehicle.placed,
-            arena=MODEL_ARENA,
+            fence=MODEL_FENCE,
             network=vehicle.network,
             seed=briefing.seed,
             rule=briefing.sim.rule,

@@ -1,0 +1,111 @@
+"""The geofence: a simple polygon's inside and the paths that leave it, fence files (local and
+GeoJSON) and the bad ones refused with a clear line, and a vehicle of ours holding at its fence."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from harness import from_system
+
+from protocol.errors import InputError
+from protocol.geodetic import DEFAULT_ORIGIN, to_geodetic
+from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
+from vehicle_sim.fence import Fence, load_fence
+from vehicle_sim.vehicle import Vehicle, VehicleConfig
+
+U_SHAPE = Fence(((0, 0), (100, 0), (100, 100), (60, 100), (60, 20), (40, 20), (40, 100), (0, 100)))
+"""A square with a notch from the top down to y = 20 between x = 40 and 60."""
+
+
+def test_inside_a_concave_fence_and_on_its_edges():
+    points = np.array([[20, 80], [50, 80], [50, 10], [80, 80], [0, 50], [40, 60], [101, 50]])
+    assert U_SHAPE.inside(points).tolist() == [True, False, True, True, True, True, False]
+    assert U_SHAPE.contains(60.0, 100.0)  # a corner is on the fence
+
+
+def test_a_path_across_the_notch_leaves_the_fence_though_both_ends_are_inside():
+    assert U_SHAPE.leaves(np.array([20.0, 80.0]), np.array([80.0, 80.0]))
+    assert not U_SHAPE.leaves(np.array([20.0, 80.0]), np.array([35.0, 5.0]))
+    assert not U_SHAPE.leaves(np.array([20.0, 10.0]), np.array([80.0, 10.0]))
+    assert not U_SHAPE.leaves(np.array([40.0, 20.0]), np.array([60.0, 20.0]))  # along its edge
+    assert U_SHAPE.leaves(np.array([20.0, 10.0]), np.array([120.0, 10.0]))
+
+
+def test_the_arena_is_a_rectangular_fence():
+    arena = Fence.rectangle((-50.0, -50.0), (50.0, 50.0))
+    assert arena.contains(50.0, -50.0) and not arena.contains(50.5, 0.0)
+    assert arena.max_altitude is None
+
+
+def write(tmp_path: Path, data: object, raw: str | None = None) -> Path:
+    path = tmp_path / "fence.json"
+    path.write_text(json.dumps(data) if raw is None else raw)
+    return path
+
+
+def test_a_local_fence_file_closed_as_geojson_rings_are(tmp_path):
+    ring = [[0, 0], [100, 0], [100, 100], [0, 100], [0, 0]]
+    fence = load_fence(write(tmp_path, {"polygon": ring, "max_altitude": 60}), DEFAULT_ORIGIN)
+    assert fence == Fence(((0, 0), (100, 0), (100, 100), (0, 100)), 60)
+
+
+def test_a_geojson_fence_is_converted_around_the_origin(tmp_path):
+    corners = [(-200.0, -300.0), (400.0, -300.0), (400.0, 500.0), (-200.0, 500.0)]
+    lonlat = []
+    for north, east in [*corners, corners[0]]:
+        latitude, longitude, _ = to_geodetic(DEFAULT_ORIGIN, north, east)
+        lonlat.append([float(longitude), float(latitude)])
+    feature = {
+        "type": "Feature",
+        "properties": {"max_altitude": 120},
+        "geometry": {"type": "Polygon", "coordinates": [lonlat]},
+    }
+    for data in (feature, {"type": "FeatureCollection", "features": [feature]}):
+        fence = load_fence(write(tmp_path, data), DEFAULT_ORIGIN)
+        assert np.allclose(fence.vertices, corners, atol=0.01) and fence.max_altitude == 120
+
+
+@pytest.mark.parametrize(
+    ("data", "raw", "message"),
+    [
+        ({"polygon": [[0, 0], [100, 0], [100, 100], [0, 100]]}, None, "the polygon is open"),
+        ({"polygon": [[0, 0], [100, 100], [100, 0], [0, 100], [0, 0]]}, None, "intersects itself"),
+        (None, '{"polygon": [[0, 0], [NaN, 0], [100, 100], [0, 0]]}', "finite"),
+        (None, '{"polygon": [[0, 0], [1, 0]', "is not JSON"),
+        ({"type": "Point", "coordinates": [8.5, 47.4]}, None, "expected"),
+        ({"polygon": [[0, 0], [1, 0], [0, 0]]}, None, "the polygon is open"),
+        ({"polygon": [[0, 0], [1, 0], [2, 0], [0, 0]]}, None, "no area"),
+        ({"polygon": [[0, 0], ["1", 0], [1, 1], [0, 0]]}, None, "number pairs"),
+        ({"polygon": [[0, 0], [9, 0], [9, 9], [0, 0]], "max_altitude": -5}, None, "max_altitude"),
+    ],
+)
+def test_a_bad_fence_file_is_refused_naming_the_file_and_the_problem(tmp_path, data, raw, message):
+    path = write(tmp_path, data, raw)
+    with pytest.raises(InputError, match=message) as refused:
+        load_fence(path, DEFAULT_ORIGIN)
+    assert str(path) in str(refused.value)
+
+
+def test_a_missing_fence_file_is_refused(tmp_path):
+    with pytest.raises(InputError, match="cannot read fence"):
+        load_fence(tmp_path / "none.json", DEFAULT_ORIGIN)
+
+
+def test_a_vehicle_whose_move_would_leave_its_fence_holds_at_it_and_says_so_once():
+    vehicle = Vehicle(VehicleConfig(sysid=1, start=(20.0, 80.0), fence=U_SHAPE), 0.0)
+
+    def tell(msg):
+        return vehicle.receive(from_system(msg, GCS_SYSID, GCS_COMPID), 0.0)
+
+    tell(dialect.MAVLink_command_long_message(1, VEHICLE_COMPID, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    tell(dialect.MAVLink_formation_follow_message(1, VEHICLE_COMPID, 1, 0, 80.0, 80.0))
+    states = [vehicle.decide(k * vehicle.slot_period) for k in range(60)]
+    assert 30.0 < vehicle.position[0] <= 40.0 and vehicle.at_fence  # a step from the notch
+    assert U_SHAPE.contains(*vehicle.position)
+    assert states[-1].flags & dialect.FORMATION_STATE_FLAGS_WAITING
+    said = [m.text for m in vehicle.watchdog(1.0) if m.get_type() == "STATUSTEXT"]
+    assert len(said) == 1 and said[0].startswith("fence: holding at (")
+    assert vehicle.watchdog(1.1) == []
