@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.control.endpoint import Call
+from gcs.planning.fenced import scenario_problem
 from gcs.planning.scenario import Scenario
 from gcs.sitl import Instance, instance, px4_leftovers
 from gcs.station import PhaseResult, Station, StationConfig
@@ -66,7 +67,8 @@ class LaunchConfig:
     after start (None: as the autopilot was measured to); networks: how many MAVLink
     networks the vehicles are shared over, as evenly as can be (None: as many as they need, 250
     vehicles each); sitl: how many of the last vehicles are real SITL autopilots of each kind
-    (`gcs.sitl`, after the plain ones, one network only), their binaries sitl_binaries."""
+    (`gcs.sitl`, after the plain ones, one network only), their binaries sitl_binaries;
+    fence_file: the station's fence (`StationConfig.fence`), given to the vehicles to read."""
 
     station: StationConfig
     seed: int = 0
@@ -81,6 +83,7 @@ class LaunchConfig:
     networks: int | None = None
     sitl: tuple[tuple[str, int], ...] = ()
     sitl_binaries: Mapping[str, Path] = field(default_factory=dict)
+    fence_file: str | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.network_count <= MAX_NETWORKS:
@@ -105,6 +108,8 @@ class LaunchConfig:
             origin=station.origin,
             signing_key=self.signing_key,
             impairment=self.impairment,
+            fence=station.fence,
+            fence_file=self.fence_file,
         )
 
     @property
@@ -337,7 +342,8 @@ def launch(
 ) -> list[PhaseResult]:
     """Start the vehicles, fly the scenario, stop the vehicles; StationError when the station
     cannot go on, LinkError when it cannot listen, InputError when the vehicles cannot be
-    spread (`spread`). `serve` is given the station's commands (`Operator.call`)."""
+    spread (`spread`) or the plan leaves the fence. `serve` is given the station's commands
+    (`Operator.call`)."""
     swarm, shares = config.swarm, config.network_shares
     largest = max(count for _, count in shares)
     frames_per_s = swarm_frame_rate(largest, swarm.slot_rate, config.telemetry_rate)
@@ -352,6 +358,8 @@ def launch(
         VehicleExited(vehicle, status).tell(observer, time.time())
 
     starts = random_start(swarm.size, swarm.seed, side=start_side_for(swarm.size))
+    if swarm.fence is not None and (problem := scenario_problem(swarm.fence, starts, scenario)):
+        raise InputError(f"the plan leaves the fence: {problem}")
     with (
         contextlib.closing(networks),
         sitl_folder(config) as root,

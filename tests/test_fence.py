@@ -4,12 +4,21 @@ GeoJSON) and the bad ones refused with a clear line, and a vehicle of ours holdi
 from __future__ import annotations
 
 import json
+import re
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import from_system
+from harness import Events, formation, from_system, until
 
+from gcs.launcher import LaunchConfig, vehicles_command
+from gcs.planning.fenced import phase_problem, scenario_problem
+from gcs.planning.modes import Mode, PhaseKind
+from gcs.planning.plan import Phase
+from gcs.planning.scenario import Scenario, Step
+from gcs.station import Station, StationConfig, StationError
+from gcs.station.observer import EventKind
 from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, to_geodetic
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
@@ -109,3 +118,89 @@ def test_a_vehicle_whose_move_would_leave_its_fence_holds_at_it_and_says_so_once
     said = [m.text for m in vehicle.watchdog(1.0) if m.get_type() == "STATUSTEXT"]
     assert len(said) == 1 and said[0].startswith("fence: holding at (")
     assert vehicle.watchdog(1.1) == []
+
+
+# -- plans checked against the fence -------------------------------------------------------------
+
+SQUARE = Fence(((-100, -100), (100, -100), (100, 100), (-100, 100)))
+
+
+def line_scenario(*steps: Step) -> Scenario:
+    return Scenario("fenced", 4, 8000.0, steps)
+
+
+STARTS = np.array([[-20.0, -20.0], [20.0, -20.0], [20.0, 20.0], [-20.0, 20.0]])
+
+
+def test_a_plan_inside_the_fence_passes_and_one_whose_slots_leave_it_is_named():
+    assert scenario_problem(SQUARE, STARTS, line_scenario(Step("circle", Mode.CENTER))) is None
+    far = line_scenario(Step("line"), Step("circle", Mode.CENTER, center=(300.0, 0.0)))
+    assert problem_of(far) == "step 2, approach: robots 1, 2, 3, 4 would end outside it"
+    wide = line_scenario(Step("line", area=90000.0))
+    assert re.fullmatch(r"step 1, line \(center\): slots \d, \d are outside it", problem_of(wide))
+
+
+def problem_of(scenario: Scenario) -> str:
+    problem = scenario_problem(SQUARE, STARTS, scenario)
+    assert problem is not None
+    return problem
+
+
+def test_a_path_across_a_notch_and_a_start_outside_are_named():
+    starts = np.array([[20.0, 80.0], [10.0, 10.0], [90.0, 10.0], [20.0, 30.0]])
+    goals = np.array([[80.0, 80.0], [10.0, 20.0], [90.0, 20.0], [25.0, 30.0]])
+    phase = Phase("across", PhaseKind.CENTER, goals, 0.0)
+    assert phase_problem(U_SHAPE, starts, phase) == "across: robot 1 would leave it on the way"
+    outside = starts + [[0.0, 0.0], [0.0, 0.0], [20.0, 0.0], [0.0, 0.0]]
+    assert scenario_problem(U_SHAPE, outside, line_scenario(Step("line"))) == (
+        "robot 3 would start outside it"
+    )
+
+
+def test_the_launcher_refuses_a_plan_outside_the_fence_before_starting_anything(tmp_path):
+    fence = write(tmp_path, {"polygon": [[-300, -300], [300, -300], [300, 300], [-300, 300],
+                                         [-300, -300]]})  # fmt: skip
+    done = formation("launch", f"--fence={fence}", "--no-log")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.splitlines()[-1] == (
+        "formation launch: error: the plan leaves the fence: step 3, triangle (center): "
+        "slot 1 is outside it"
+    )
+    assert "found" not in done.stderr  # no vehicle was started
+
+
+def test_the_vehicles_a_launcher_starts_read_its_fence(tmp_path):
+    fence = write(tmp_path, {"polygon": [[0, 0], [9, 0], [9, 9], [0, 0]]})
+    config = LaunchConfig(StationConfig(4), fence_file=str(fence))
+    command = vehicles_command(range(1, 5), 14550, STARTS, config)
+    assert f"--fence={fence}" in command
+
+
+def test_a_station_whose_plan_leaves_its_fence_lands_its_vehicles_and_says_why(fleet, hub):
+    configs = [VehicleConfig(k + 1, tuple(STARTS[k]), slot_rate=20.0) for k in range(4)]
+    vehicles = fleet(configs, hub.port)
+    fence = Fence(((-60, -60), (60, -60), (60, 60), (-60, 60)))
+    station = Station(hub, StationConfig(4, slot_rate=20.0, wait_s=30.0, fence=fence))
+    with pytest.raises(StationError, match=r"the plan leaves the fence: step 1, line \(center\)"):
+        station.run(line_scenario(Step("line", area=20000.0)))
+    assert not any(vehicle.armed for vehicle in vehicles)
+    assert all(np.array_equal(v.position, s) for v, s in zip(vehicles, STARTS, strict=True))
+
+
+def test_the_operators_conversion_that_would_leave_the_fence_is_refused(fleet, hub):
+    configs = [VehicleConfig(k + 1, tuple(STARTS[k]), slot_rate=20.0) for k in range(4)]
+    fleet(configs, hub.port)
+    events = Events()
+    station = Station(hub, StationConfig(4, slot_rate=20.0, wait_s=30.0, fence=SQUARE), events)
+    outcome: dict = {}
+    steps = (Step("line"), Step("circle", Mode.CENTER))
+    thread = threading.Thread(target=lambda: outcome.update(r=station.run(line_scenario(*steps))))
+    thread.start()
+    until(lambda: events.of(EventKind.PHASE_STARTED) or None)
+    wide = {"command": "convert", "shape": "circle", "area": 90000.0}
+    refused = station.operator.call(wide, "test")["results"]
+    assert set(refused) == {"1", "2", "3", "4"} and refused["1"]["result"] == "refused"
+    assert refused["1"]["reason"].startswith("the plan leaves the fence: step 1, circle (center)")
+    assert station.operator.call({"command": "convert", "shape": "square"}, "test")["ok"]
+    thread.join(timeout=120)
+    assert [r.report.name for r in outcome["r"]][-2:] == ["square (center)", "circle (center)"]

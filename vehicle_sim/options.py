@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -238,6 +239,10 @@ def add_swarm_options(parser: argparse.ArgumentParser) -> None:
             help=f"a corner of the arena (default {corner[0]:g},{corner[1]:g} scaled by "
             f"sqrt(N / {paper.VEHICLES}))",
         )
+    add_fence_option(parser)
+
+
+def add_fence_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fence",
         metavar="FILE",
@@ -381,11 +386,14 @@ class SwarmOptions:
     origin: Origin = DEFAULT_ORIGIN
     signing_key: bytes | None = None
     impairment: Impairment | None = None
+    fence: Fence | None = None
+    fence_file: str | None = None
+    """Where the fence was read from, for the vehicles to read it too."""
 
     @classmethod
     def parsed(cls, args: argparse.Namespace, size: int) -> SwarmOptions:
-        """The options of `add_process_options`, `add_rule_options`, --seed and --origin, for a
-        swarm of `size` (InputError on nonsense)."""
+        """The options of `add_process_options`, `add_rule_options`, --seed, --origin and
+        --fence, for a swarm of `size` (InputError on nonsense)."""
         return cls(
             size=size,
             seed=args.seed,
@@ -395,6 +403,8 @@ class SwarmOptions:
             origin=args.origin,
             signing_key=args.signing_key,
             impairment=args.impair,
+            fence=None if args.fence is None else load_fence(args.fence, args.origin),
+            fence_file=None if args.fence is None else str(Path(args.fence).resolve()),
         )
 
     def vehicle_arguments(self) -> list[str]:
@@ -413,4 +423,6 @@ class SwarmOptions:
             arguments.append("--lockstep")
         if self.signing_key is not None:
             arguments.append(f"--signing-key={self.signing_key.hex()}")
+        if self.fence_file is not None:
+            arguments.append(f"--fence={self.fence_file}")
         return arguments

@@ -37,6 +37,7 @@ from protocol.networks import Networks, check_room
 from vehicle_sim import paper
 from vehicle_sim.options import (
     SwarmOptions,
+    add_fence_option,
     add_origin_option,
     add_process_options,
     add_seed_option,
@@ -109,6 +110,7 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-log", action="store_true", help="record nothing")
     add_origin_option(parser)
+    add_fence_option(parser)
     add_process_options(parser)
     add_sim_options(parser, batch=False)
     add_live_option(parser)
@@ -147,6 +149,7 @@ def station_config(
         ready_timeout_s=args.ready_timeout,
         groups=dict(args.group),
         wait_for_operator=args.wait_for_operator,
+        fence=swarm.fence,
     )
 
 

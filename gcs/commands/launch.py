@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         networks=args.networks,
         sitl=sitl,
         sitl_binaries=find_binaries([kind for kind, _ in sitl], args.sitl_dir),
+        fence_file=swarm.fence_file,
     )
     control = open_control(args)
     live = live_observer(args)

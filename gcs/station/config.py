@@ -10,6 +10,7 @@ from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
 from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
+from vehicle_sim.fence import Fence
 from vehicle_sim.rates import setpoint_period_for
 
 
@@ -26,7 +27,8 @@ class StationConfig:
     the stock autopilots' flight altitude above their homes; ready_timeout_s: a stock autopilot
     not flying at it this long after it was found is left out, and one not landed this long
     after the end of the run is given up; groups: vehicle ids by name, for the operator's
-    commands; wait_for_operator: fly nothing until the operator's `start`."""
+    commands; wait_for_operator: fly nothing until the operator's `start`; fence: the plan must
+    stay inside it (None: no fence of the station's; the vehicles keep their arena)."""
 
     vehicles: int
     sim: SimParams = field(default_factory=SimParams)
@@ -44,6 +46,7 @@ class StationConfig:
     ready_timeout_s: float = READY_TIMEOUT_S
     groups: dict[str, tuple[int, ...]] = field(default_factory=dict)
     wait_for_operator: bool = False
+    fence: Fence | None = None
 
     @property
     def order_period_s(self) -> float:

@@ -5,11 +5,10 @@ each vehicle's FORMATION_STATE to the vehicles that sense it, and tallies each p
 Vehicles come and go (docs/faults.md): a loss ends the phase flown, planned again for those
 left (`LossPolicy`); a vehicle that joins or comes back is included by the next plan.
 
-Its parts: the roster (who flies), the pilots (what is done for a vehicle of each kind), the
-inbox (each frame received), the relay (who hears whom), the clock (lockstep or real time), the
-agenda and planner (what is flown next), the operator (its commands), the flight (the phase
-flown), its order stream, and the phase-end judge the batch simulator shares
-(`gcs.evaluation.phase_end`).
+Its parts: the roster (who flies), the pilots (for each kind of vehicle), the inbox (each frame
+received), the relay (who hears whom), the clock (lockstep or real time), the agenda and planner
+(what is flown next), the operator, the flight (the phase flown), its order stream, and the
+phase-end judge the batch simulator shares (`gcs.evaluation.phase_end`).
 """
 
 from __future__ import annotations
@@ -60,14 +59,14 @@ OPERATOR_EVERY = 256
 a turn may handle tens of thousands (measured: requests waited 1.5 to 10 s for the turn's end)."""
 ROUNDS_S = 0.05
 """The rounds over every vehicle (orders to re-send, requests to repeat) are made at most this
-often: at 1000 vehicles, on every turn of a busy loop they took a tenth of its time."""
+often (at 1000 vehicles, made every turn they took a tenth of a busy loop's time)."""
 
 
 class Station:
     """The GCS on an open Link, or on the Links of several networks (vehicles known by
-    swarm-wide id, `protocol.mavlink.vehicle_id`). `check` is called on every turn of the loop
-    (the launcher raises there when a child died); `observer` sees frames, events and scenes;
-    `clock` gives monotonic seconds."""
+    swarm-wide id, `protocol.mavlink.vehicle_id`). `check` is called every turn of the loop (the
+    launcher raises there when a child died); `observer` sees frames, events and scenes; `clock`
+    gives monotonic seconds."""
 
     def __init__(
         self,
@@ -149,6 +148,9 @@ class Station:
         self.beacon.start()
         try:
             self._gather()
+            if (problem := self.planner.outside_fence(scenario)) is not None:
+                self._land(everyone=True)
+                raise StationError(f"the plan leaves the fence: {problem}")
             results = []
             self.wait(lambda: not self.agenda.waiting)
             while (item := self.agenda.next_item()) is not None:

@@ -23,7 +23,8 @@ from gcs.control.requests import (
     reply,
 )
 from gcs.planning import formations
-from gcs.planning.scenario import Step
+from gcs.planning.fenced import scenario_problem
+from gcs.planning.scenario import Scenario, Step
 from gcs.station.agenda import Agenda
 from gcs.station.events import CommandAnswered, CommandReceived, Event
 from gcs.station.pilots import Pilots
@@ -310,8 +311,20 @@ class Operator:
             if request.leader not in flying:
                 return f"leader {request.leader} is not a vehicle flying"
             leader = self.roster.robot[VehicleId(request.leader)]
-        self.agenda.convert(Step(request.shape, request.mode, request.center, leader, area=area))
-        return None
+        step = Step(request.shape, request.mode, request.center, leader, area=area)
+        problem = self._outside_fence(step)
+        if problem is None:
+            self.agenda.convert(step)
+        return problem
+
+    def _outside_fence(self, step: Step) -> str | None:
+        """How a conversion of the members from where they are leaves the station's fence."""
+        fence, members = self.roster.config.fence, self.roster.members
+        if fence is None:
+            return None
+        conversion = Scenario("convert", len(members), step.area, (step,))
+        problem = scenario_problem(fence, self.swarm.positions(members), conversion)
+        return None if problem is None else f"the plan leaves the fence: {problem}"
 
     def _scenario(self, action: Action) -> str:
         """start, pause, next and abort, on the agenda; returns what the scenario does now."""

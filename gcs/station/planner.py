@@ -9,9 +9,10 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from gcs.planning import formations
+from gcs.planning.fenced import scenario_problem
 from gcs.planning.modes import PhaseKind
 from gcs.planning.plan import return_phase
-from gcs.planning.scenario import Step, phases_of
+from gcs.planning.scenario import Scenario, Step, phases_of
 from gcs.station.agenda import Agenda, Item, ReturnHome
 from gcs.station.roster import Planned, Roster
 from protocol.mavlink import VehicleId
@@ -43,6 +44,11 @@ class Planner:
         for phase in phases_of(dataclasses.replace(item, leader=index), formation, self._reported):
             if phase.kind not in done:
                 yield Planned(phase, formation)
+
+    def outside_fence(self, scenario: Scenario) -> str | None:
+        """How the scenario, planned from where the members are, leaves the station's fence."""
+        fence = self.roster.config.fence
+        return None if fence is None else scenario_problem(fence, self._reported(), scenario)
 
     def _return_home(self) -> Planned:
         """Every member back to where it joined the swarm (`Roster.homes`)."""
