@@ -224,6 +224,7 @@ def vehicles_command(
         f"--connect=udpout:127.0.0.1:{port}",
         *[f"--start={float(x)!r},{float(y)!r}" for x, y in starts],
         f"--telemetry-rate={config.telemetry_rate!r}",
+        f"--battery-land={config.station.battery_land!r}",
         *swarm.vehicle_arguments(),
     ]  # fmt: skip
     if sysids[0] >= config.first_plain(network):

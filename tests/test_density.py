@@ -197,8 +197,8 @@ def test_bad_swarm_options_are_one_line_and_status_2(argv, problem, capsys):
 def test_the_stations_receive_buffer_holds_two_seconds_of_a_250_vehicle_swarm():
     """Sized by receive_buffer_for, granted up to what Linux allows, and it really holds that many
     frames queued while the station does not read (a plan, say)."""
-    rate = swarm_frame_rate(250, 6.0)  # a state a slot, 2 Hz of two telemetry messages, the beat
-    assert rate == 250 * (6 + 2 * 2 + 4)
+    rate = swarm_frame_rate(250, 6.0)  # a state a slot, 2 Hz of 3 telemetry messages, the beat
+    assert rate == 250 * (6 + 3 * 2 + 4)
     asked = receive_buffer_for(rate)
     rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
     with Link(

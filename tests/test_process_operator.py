@@ -66,7 +66,7 @@ def test_ctl_holds_lands_stops_takes_off_and_brings_home_own_and_plain_vehicles(
     assert ctl(control, "kill", "3")[0] == 2  # not confirmed: bad input
     status, reply = ctl(control, "kill", "3", "--confirm")
     assert status == 0 and reply["results"] == {"3": {"result": "accepted"}}
-    said(launch, "left 2, 3, 6: planning again for 3 vehicles")
+    said(launch, "planning again for 3 vehicles")  # without 2, 6 and 3: at once, or 3 after
     refused, reply = ctl(control, "hold", "3")
     assert refused == 1 and "motors stopped" in reply["results"]["3"]["reason"]
     assert ctl(control, "pause")[0] == 0  # the scenario waits after its step, for the return

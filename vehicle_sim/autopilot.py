@@ -97,8 +97,6 @@ SENSORS = (
     | dialect.MAV_SYS_STATUS_AHRS
 )
 """SYS_STATUS's sensors; GPS and AHRS are healthy once its boot time is over."""
-BATTERY_MV = 12_600
-"""SYS_STATUS.voltage_battery: a full 3S battery (current and remaining: -1, not measured)."""
 
 Echo = Callable[[MAVLinkMessage, int], MAVLinkMessage]
 """The POSITION_TARGET_* of a setpoint now in force, at a time since boot (ms)."""
@@ -441,6 +439,7 @@ class PlainVehicle(CommonVehicle):
             self.flight = TAKING_OFF
         if dt <= 0:
             return []
+        self.drain(dt, 0.0)
         if landing:
             self.flight = LANDING
             return self._climb(0.0, LAND_SPEED, dt, now)
@@ -470,6 +469,7 @@ class PlainVehicle(CommonVehicle):
         move = offset if distance <= reach else offset * (reach / distance)
         self.position = setpoint.target.copy() if distance <= reach else self.position + move
         self.velocity = move / dt
+        self.drain(0.0, float(np.hypot(*move)))
         if setpoint.yaw is not None:
             self.heading = setpoint.yaw
 
@@ -548,12 +548,15 @@ class PlainVehicle(CommonVehicle):
         )
 
     def sys_status(self, now: float) -> MAVLinkMessage:
-        """SYS_STATUS: its sensors, GPS and AHRS healthy once booted; a full battery."""
+        """SYS_STATUS: its sensors, GPS and AHRS healthy once booted; its battery."""
+        status = super().sys_status(now)
         gps_ahrs = dialect.MAV_SYS_STATUS_SENSOR_GPS | dialect.MAV_SYS_STATUS_AHRS
-        health = SENSORS if self._booted(now) else SENSORS & ~gps_ahrs
-        return dialect.MAVLink_sys_status_message(
-            SENSORS, SENSORS, health, 0, BATTERY_MV, -1, -1, 0, 0, 0, 0, 0, 0
+        status.onboard_control_sensors_present = SENSORS
+        status.onboard_control_sensors_enabled = SENSORS
+        status.onboard_control_sensors_health = (
+            SENSORS if self._booted(now) else SENSORS & ~gps_ahrs
         )
+        return status
 
     def report(self) -> dict:
         return super().report() | {

@@ -16,6 +16,7 @@ from vehicle_sim.common import CommonConfig
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
 from vehicle_sim.firmware import FIRMWARES
 from vehicle_sim.options import (
+    add_battery_options,
     add_failsafe_options,
     add_network_option,
     add_origin_option,
@@ -24,6 +25,7 @@ from vehicle_sim.options import (
     add_rule_options,
     add_swarm_options,
     add_vehicle_options,
+    battery_params,
     default_starts,
     failsafe_times,
     fence,
@@ -60,13 +62,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def add_flight_options(parser: argparse.ArgumentParser) -> None:
     """What every simulated vehicle takes (`formation vehicle` and `formation vehicles`): its
-    seed, telemetry, fence, origin, clocks, failsafe and rule."""
+    seed, telemetry, fence, origin, clocks, failsafe, battery and rule."""
     add_vehicle_options(parser)
     add_swarm_options(parser)
     add_origin_option(parser)
     add_network_option(parser)
     add_process_options(parser)
     add_failsafe_options(parser)
+    add_battery_options(parser)
     add_rule_options(parser)
 
 
@@ -113,6 +116,7 @@ def _common(args: argparse.Namespace, sysid: int, start) -> dict:
         "start": (float(start[0]), float(start[1])),
         "telemetry_rate": telemetry_rate(args, swarm_size(args)),
         "fence": fence(args),
+        "battery": battery_params(args),
         "origin": args.origin,
         "network": args.network,
     }

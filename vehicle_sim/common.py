@@ -26,6 +26,7 @@ from protocol.mavlink import (
     vehicle_id,
 )
 from protocol.messages import heartbeat, statustext
+from vehicle_sim.battery import BatteryParams, battery_for, drained
 from vehicle_sim.fence import Fence
 from vehicle_sim.paper import arena_fence
 
@@ -47,6 +48,8 @@ TELEMETRY_IDS = (
     dialect.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
 )
 """The position telemetry, one stream at one rate (as MAV_DATA_STREAM_POSITION groups them)."""
+VEHICLE_TELEMETRY_IDS = (*TELEMETRY_IDS, dialect.MAVLINK_MSG_ID_SYS_STATUS)
+"""What our own vehicles send at the telemetry rate: the position, and the battery."""
 FIRMWARE_VERSION = (0, 1, 0)
 ACCEPTED = dialect.MAV_RESULT_ACCEPTED
 DENIED = dialect.MAV_RESULT_DENIED
@@ -56,6 +59,10 @@ UNKNOWN_HEADING = 2**16 - 1
 SATELLITES = 10
 HDOP = 100
 """GPS_RAW_INT.eph and epv: a dilution of precision of 1.0, a good fix."""
+UNKNOWN_CELL = 2**16 - 1
+"""BATTERY_STATUS.voltages of a cell not measured (UINT16_MAX)."""
+UNKNOWN_TEMPERATURE = 2**15 - 1
+"""BATTERY_STATUS.temperature not measured (INT16_MAX)."""
 
 Reply = list[MAVLinkMessage]
 
@@ -65,7 +72,7 @@ class CommonConfig:
     """sysid: MAVLink system id; start: position at boot (local metres, x north, y east);
     telemetry_rate: position telemetry per second; fence: where setpoints may lie; origin: the
     geodetic point at local (0, 0); network: the MAVLink network it is on, where the station
-    serves several (docs/processes.md, "Several networks")."""
+    serves several (docs/processes.md, "Several networks"); battery: its pack."""
 
     sysid: int
     start: tuple[float, float]
@@ -73,6 +80,7 @@ class CommonConfig:
     fence: Fence = field(default_factory=arena_fence)
     origin: Origin = DEFAULT_ORIGIN
     network: int = 0
+    battery: BatteryParams = field(default_factory=BatteryParams)
 
     def __post_init__(self) -> None:
         if self.sysid not in VEHICLE_SYSIDS:
@@ -119,6 +127,7 @@ class CommonVehicle:
         """Metres above home (0 on the ground: our own vehicles are planar)."""
         self.vertical_speed = 0.0
         self.home_position = self.position.copy()
+        self.battery = battery_for(config.battery, config.vehicle_id)
         self.armed = False
         self.custom_mode = 0
         self.telemetry_period: float | None = 1.0 / config.telemetry_rate
@@ -147,6 +156,8 @@ class CommonVehicle:
             dialect.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position,
             dialect.MAVLINK_MSG_ID_GPS_RAW_INT: self.gps_raw,
             dialect.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.global_origin,
+            dialect.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+            dialect.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
         }
 
     @property
@@ -365,6 +376,35 @@ class CommonVehicle:
             0.0,
             0.0,
             self._boot_us(now),
+        )
+
+    def drain(self, seconds: float, metres: float) -> None:
+        """Armed for `seconds`, `metres` of them flown: what that cost its battery."""
+        if self.armed:
+            self.battery = drained(self.battery, seconds, metres)
+
+    def sys_status(self, now: float) -> MAVLinkMessage:
+        """SYS_STATUS: no sensors of a real vehicle's; its battery."""
+        battery = self.battery
+        return dialect.MAVLink_sys_status_message(
+            0, 0, 0, 0, battery.voltage_mv, -1, battery.percent, 0, 0, 0, 0, 0, 0
+        )
+
+    def battery_status(self, now: float) -> MAVLinkMessage:
+        """BATTERY_STATUS of its one pack: cell voltages unknown but the first (the pack's),
+        the charge used and what is left."""
+        battery = self.battery
+        cells = [min(battery.voltage_mv, UNKNOWN_CELL - 1)] + [UNKNOWN_CELL] * 9
+        return dialect.MAVLink_battery_status_message(
+            0,
+            dialect.MAV_BATTERY_FUNCTION_ALL,
+            dialect.MAV_BATTERY_TYPE_LIPO,
+            UNKNOWN_TEMPERATURE,
+            cells,
+            -1,
+            battery.consumed_mah,
+            -1,
+            battery.percent,
         )
 
     def global_origin(self, now: float) -> MAVLinkMessage:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,25 @@ class Fence:
         return cls(((x0, y0), (x1, y0), (x1, y1), (x0, y1)))
 
     def contains(self, x: float, y: float) -> bool:
-        return bool(self.inside(np.array([[x, y]]))[0])
+        """Whether (x, y) is inside the fence or on it; a point of a rectangle's (the arena's)
+        by comparisons alone, as a vehicle checks every move it makes."""
+        (x0, y0), (x1, y1) = self._box
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            return False
+        return self._rectangular or bool(self.inside(np.array([[x, y]]))[0])
+
+    @cached_property
+    def _box(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        corners = np.array(self.vertices)
+        return tuple(corners.min(axis=0).tolist()), tuple(corners.max(axis=0).tolist())
+
+    @cached_property
+    def _rectangular(self) -> bool:
+        """Whether the fence is its own bounding box (4 corners, each on the box's corners)."""
+        (x0, y0), (x1, y1) = self._box
+        return len(self.vertices) == 4 and all(
+            x in (x0, x1) and y in (y0, y1) for x, y in self.vertices
+        )
 
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Whether each point (rows x, y) is inside the fence or on it."""

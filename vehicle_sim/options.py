@@ -25,6 +25,7 @@ from protocol.mavlink import (
 from protocol.signing import key_from_hex
 from vehicle_sim import paper
 from vehicle_sim.autopilot import MAX_SPEED
+from vehicle_sim.battery import LAND_BELOW, BatteryParams
 from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.fence import Fence, load_fence
 from vehicle_sim.firmware import ARDUPILOT_BOOT_S, FIRMWARES, PX4_BOOT_S
@@ -304,6 +305,75 @@ def failsafe_times(args: argparse.Namespace) -> FailsafeTimes:
     if setpoint is None:
         setpoint = setpoint_timeout_for(swarm_size(args))
     return FailsafeTimes(args.gcs_timeout, args.land_after, setpoint)
+
+
+def add_battery_options(parser: argparse.ArgumentParser) -> None:
+    """A simulated vehicle's battery (`vehicle_sim.battery`)."""
+    pack = BatteryParams()
+    group = parser.add_argument_group("battery")
+    group.add_argument(
+        "--battery-endurance",
+        type=float,
+        default=pack.endurance_s,
+        metavar="S",
+        help=f"seconds armed on a full charge, not moving (default {pack.endurance_s:g})",
+    )
+    group.add_argument(
+        "--battery-range",
+        type=float,
+        default=pack.range_m,
+        metavar="M",
+        help=f"metres flown on a full charge, beside hovering (default {pack.range_m:g})",
+    )
+    group.add_argument(
+        "--battery-spread",
+        type=float,
+        default=pack.spread,
+        metavar="F",
+        help="packs differ by up to this share of endurance, range and start charge, seeded "
+        f"(default {pack.spread:g})",
+    )
+    add_battery_land_option(group)
+    group.add_argument(
+        "--battery-start",
+        type=float,
+        default=pack.start * 100,
+        metavar="PCT",
+        help=f"the charge at boot, per cent (default {pack.start * 100:g})",
+    )
+
+
+def add_battery_land_option(parser: argparse._ActionsContainer) -> None:
+    """--battery-land, which a station and its vehicles take alike."""
+    parser.add_argument(
+        "--battery-land",
+        type=float,
+        default=LAND_BELOW * 100,
+        metavar="PCT",
+        help="below this charge (per cent) a vehicle lands where it is and leaves the formation "
+        f"(default {LAND_BELOW * 100:g})",
+    )
+
+
+def battery_land(args: argparse.Namespace) -> float:
+    """--battery-land, per cent (InputError outside [0, 100))."""
+    if not (math.isfinite(args.battery_land) and 0 <= args.battery_land < 100):
+        raise InputError(f"--battery-land must be in [0, 100), got {args.battery_land}")
+    return args.battery_land
+
+
+def battery_params(args: argparse.Namespace) -> BatteryParams:
+    """The BatteryParams the battery options describe, seeded by --seed (InputError)."""
+    if not (math.isfinite(args.battery_start) and 0 < args.battery_start <= 100):
+        raise InputError(f"--battery-start must be in (0, 100], got {args.battery_start}")
+    return BatteryParams(
+        args.battery_endurance,
+        args.battery_range,
+        args.battery_spread,
+        args.battery_start / 100,
+        args.seed,
+        battery_land(args) / 100,
+    )
 
 
 def add_rule_options(parser: argparse.ArgumentParser) -> None:

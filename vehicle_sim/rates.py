@@ -6,7 +6,7 @@ apart (docs/processes.md#overload)."""
 from __future__ import annotations
 
 from protocol.mavlink import DEFAULT_SLOT_RATE, DEFAULT_TELEMETRY_RATE, HEARTBEAT_PERIOD_S
-from vehicle_sim.common import BEAT_IDS, TELEMETRY_IDS
+from vehicle_sim.common import BEAT_IDS, VEHICLE_TELEMETRY_IDS
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
 
 SWARM_TELEMETRY_RATE = 500.0
@@ -49,11 +49,11 @@ def slot_rate_for(n: int) -> float:
 
 
 def swarm_frame_rate(n: int, slot_rate: float, telemetry_hz: float | None = None) -> float:
-    """The frames per second n vehicles send a GCS: each a FORMATION_STATE a slot, its position
+    """The frames per second n vehicles send a GCS: each a FORMATION_STATE a slot, its
     telemetry (default: the rate for n) and its beat."""
     rate = telemetry_rate_for(n) if telemetry_hz is None else telemetry_hz
     beat = len(BEAT_IDS) / HEARTBEAT_PERIOD_S
-    return n * (slot_rate + len(TELEMETRY_IDS) * rate + beat)
+    return n * (slot_rate + len(VEHICLE_TELEMETRY_IDS) * rate + beat)
 
 
 def setpoint_period_for(n: int) -> float:

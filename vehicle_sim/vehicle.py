@@ -30,6 +30,7 @@ from protocol.mavlink import (
 from protocol.messages import statustext
 from vehicle_sim.common import (
     ACCEPTED,
+    VEHICLE_TELEMETRY_IDS,
     CommonConfig,
     CommonVehicle,
     Reply,
@@ -96,6 +97,7 @@ class Vehicle(CommonVehicle):
     """One simulated vehicle: position, goal, arming, mode, and what others' states told it."""
 
     config: VehicleConfig
+    telemetry_ids = streamable_ids = VEHICLE_TELEMETRY_IDS
 
     def __init__(self, config: VehicleConfig, now: float) -> None:
         super().__init__(config, now)
@@ -262,7 +264,10 @@ class Vehicle(CommonVehicle):
     # -- commands -----------------------------------------------------------------------------
 
     def _arm(self, arm: bool, now: float) -> tuple[int, Reply]:
-        """Disarming (a GCS's kill switch among them: any param2) also ends a hold or pause."""
+        """Disarming (a GCS's kill switch among them: any param2) also ends a hold or pause; a
+        battery too low to fly on does not arm."""
+        if arm and self.battery.low:
+            return self._deny(f"battery {self.battery.percent}%: too low to arm")
         if not arm:
             self.failsafe.disarmed()
             self.paused = False
@@ -303,6 +308,11 @@ class Vehicle(CommonVehicle):
         fence."""
         transition = self.failsafe.check(now) if self.armed else None
         told = self._fence_told()
+        if self.armed and self.battery.low:
+            said = statustext(
+                f"battery {self.battery.percent}%: landing", dialect.MAV_SEVERITY_WARNING
+            )
+            return [*told, said, *self._touch_down(now)]
         if transition is None:
             return told
         if not transition.land:
@@ -360,6 +370,7 @@ class Vehicle(CommonVehicle):
             elif not move.any():
                 flags |= StateFlag.WAITING
         before, self.position = self.position, self.position + move
+        self.drain(self.slot_period, float(np.hypot(*move)))
         self.velocity = move * self.slot_rate
         state = self._state(before, self.position, flags)
         self.slot += 1

@@ -131,17 +131,18 @@ def lines(action: str, reply: Reply) -> list[str]:
 
 def status_table(vehicles: list[dict]) -> list[str]:
     header = f"{'vehicle':>7} {'kind':<9} {'mode':>5} {'armed':<5} {'x':>9} {'y':>9} {'alt':>6}"
-    rows = [header + f" {'phase':>5} {'heard':>6}  state"]
+    rows = [header + f" {'batt':>4} {'phase':>5} {'heard':>6}  state"]
     for v in vehicles:
         if not v.get("known", True):
             rows.append(f"{v['vehicle']:>7} unknown")
             continue
         x, y = v["position"] or (float("nan"), float("nan"))
         altitude = "-" if v["altitude"] is None else f"{v['altitude']:.1f}"
+        battery = "-" if v["battery"] is None else f"{v['battery']}%"
         state = v["left_out"] or ("lost" if v["lost"] else "member" if v["member"] else "-")
         rows.append(
             f"{v['vehicle']:>7} {v['kind'] or '-':<9} {_text(v['mode']):>5} "
-            f"{'yes' if v['armed'] else 'no':<5} {x:>9.2f} {y:>9.2f} {altitude:>6} "
+            f"{'yes' if v['armed'] else 'no':<5} {x:>9.2f} {y:>9.2f} {altitude:>6} {battery:>4} "
             f"{_text(v['phase']):>5} {v['last_heard_s']:>5.1f}s  {state}"
         )
     return rows

@@ -27,6 +27,7 @@ from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.agenda import check_commands
+from gcs.station.config import BATTERY_MIN
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
 from gcs.station.pilots.handshake import READY_TIMEOUT_S
@@ -37,11 +38,13 @@ from protocol.networks import Networks, check_room
 from vehicle_sim import paper
 from vehicle_sim.options import (
     SwarmOptions,
+    add_battery_land_option,
     add_fence_option,
     add_origin_option,
     add_process_options,
     add_seed_option,
     add_size_option,
+    battery_land,
     size_at_least,
 )
 from vehicle_sim.rates import swarm_frame_rate
@@ -111,6 +114,15 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-log", action="store_true", help="record nothing")
     add_origin_option(parser)
     add_fence_option(parser)
+    add_battery_land_option(parser)
+    parser.add_argument(
+        "--battery-min",
+        type=float,
+        default=BATTERY_MIN,
+        metavar="PCT",
+        help="pre-flight: a vehicle that reports less charge (per cent) before the first plan "
+        f"is left out (default {BATTERY_MIN:g})",
+    )
     add_process_options(parser)
     add_sim_options(parser, batch=False)
     add_live_option(parser)
@@ -126,6 +138,8 @@ def station_config(
     if not (math.isfinite(args.admit_after) and args.admit_after >= 0):
         raise InputError(f"--admit-after must be >= 0, got {args.admit_after}")
     flight_altitude(args.altitude)
+    if not (math.isfinite(args.battery_min) and 0 <= args.battery_min <= 100):
+        raise InputError(f"--battery-min must be in [0, 100], got {args.battery_min}")
     if not (math.isfinite(args.ready_timeout) and args.ready_timeout > 0):
         raise InputError(f"--ready-timeout must be > 0, got {args.ready_timeout}")
     if args.min_vehicles is not None and not 2 <= args.min_vehicles <= swarm.size:
@@ -150,6 +164,8 @@ def station_config(
         groups=dict(args.group),
         wait_for_operator=args.wait_for_operator,
         fence=swarm.fence,
+        battery_land=battery_land(args),
+        battery_min=args.battery_min,
     )
 
 

@@ -10,8 +10,12 @@ from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
 from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import DEFAULT_SLOT_RATE, LOST_AFTER_S
+from vehicle_sim.battery import LAND_BELOW
 from vehicle_sim.fence import Fence
 from vehicle_sim.rates import setpoint_period_for
+
+BATTERY_MIN = 30.0
+"""A vehicle with less charge (per cent) does not start the flight."""
 
 
 @dataclass(frozen=True)
@@ -28,7 +32,9 @@ class StationConfig:
     not flying at it this long after it was found is left out, and one not landed this long
     after the end of the run is given up; groups: vehicle ids by name, for the operator's
     commands; wait_for_operator: fly nothing until the operator's `start`; fence: the plan must
-    stay inside it (None: no fence of the station's; the vehicles keep their arena)."""
+    stay inside it (None: no fence of the station's; the vehicles keep their arena);
+    battery_land: a member whose battery reports less (per cent) is landed and left out;
+    battery_min: a vehicle reporting less before the first plan is left out (pre-flight)."""
 
     vehicles: int
     sim: SimParams = field(default_factory=SimParams)
@@ -47,6 +53,8 @@ class StationConfig:
     groups: dict[str, tuple[int, ...]] = field(default_factory=dict)
     wait_for_operator: bool = False
     fence: Fence | None = None
+    battery_land: float = LAND_BELOW * 100
+    battery_min: float = BATTERY_MIN
 
     @property
     def order_period_s(self) -> float:

@@ -184,7 +184,7 @@ class Station:
             return False
 
         self.wait(ready)
-        self.roster.members = self.roster.ready()
+        self.roster.start(self.now())
         states = [self.swarm.vehicles[s].state for s in self.members]
         self._phase_number = max(state.phase for state in states)
         self.slot = self.clock.first_slot(states)
@@ -305,7 +305,7 @@ class Station:
         self._recognise(now)
         self.inbox.take(self.pilots.service(now))
         self.operator.service(now)
-        self.roster.leave_out_refused(now)
+        self.roster.leave_out_unfit(now)
         self.roster.tell_waiting(now)
         self.roster.admit(now)
         if self._rounds.due(now, ROUNDS_S):

@@ -353,7 +353,7 @@ class Operator:
             "armed": vehicle.armed,
             "position": None if position is None else [float(v) for v in position],
             "altitude": vehicle.altitude,
-            "battery": None,
+            "battery": vehicle.battery,
             "phase": None if state is None else state.phase,
             "flags": None if state is None else int(state.flags),
             "last_heard_s": round(now - vehicle.heard_s, 3),

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gcs.control.requests import Action
 from gcs.planning.formations import Formation
 from gcs.planning.orders import Orders, RobotIndex, goals
 from gcs.planning.plan import Phase
@@ -25,7 +26,7 @@ from gcs.station.events import (
 )
 from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
 from gcs.station.pilots import Pilots
-from gcs.station.swarm import Swarm
+from gcs.station.swarm import Swarm, Tracked
 from protocol.mavlink import VehicleId, vehicle_name
 
 REPEAT_S = 10.0
@@ -132,15 +133,56 @@ class Roster:
                 raise StationError(f"vehicle {name} lost: silent for {silent:.1f} s")
             self.lost[vehicle.id] = now
 
-    def leave_out_refused(self, now: float) -> None:
+    def leave_out_unfit(self, now: float) -> None:
         """A stock autopilot that refused arming or its mode, or never answered, is left out
-        (if it flies, as a lost vehicle is: the phase is planned again without it)."""
+        (if it flies, as a lost vehicle is: the phase is planned again without it); so is a
+        vehicle whose battery fell below the landing charge, landed where it is (ours land by
+        themselves)."""
         for key, reason in self.pilots.failures().items():
             if key not in self.left_out:
                 self.leave(key, reason, now)
+        land_below = self.config.battery_land
+        for key in self.members:
+            battery = self.swarm.vehicles[key].battery
+            if battery is not None and battery < land_below and key not in self.left_out:
+                self.pilots.act(key, Action.LAND, now)
+                self.leave(key, f"battery {battery}%: landed", now)
+
+    def start(self, now: float) -> None:
+        """The first plan's members: the vehicles ready that pass their pre-flight checks (the
+        others are left out, landed if they flew), if enough of them do."""
+        ready = self.ready()
+        for key in ready:
+            problem = self._unfit_to_fly(self.swarm.vehicles[key])
+            if problem is not None:
+                self.pilots.act(key, Action.LAND, now)
+                self.leave(key, problem, now)
+        passed = [key for key in ready if key not in self.left_out]
+        if len(passed) < self.minimum:
+            raise StationError(
+                f"{len(passed)} of {len(ready)} vehicles ready passed the pre-flight checks: "
+                f"the run needs at least {self.minimum} (--min-vehicles)"
+            )
+        self.members = passed
+
+    def _unfit_to_fly(self, vehicle: Tracked) -> str | None:
+        """The pre-flight checks of a vehicle before the first plan: its battery (once
+        reported) at least the minimum, and where it is inside the station's fence."""
+        minimum, fence = self.config.battery_min, self.config.fence
+        if vehicle.battery is not None and vehicle.battery < minimum:
+            return f"pre-flight: battery {vehicle.battery}%, below {minimum:g}%"
+        if (
+            fence is not None
+            and vehicle.state is not None
+            and not fence.contains(*vehicle.position)
+        ):
+            x, y = vehicle.position
+            return f"pre-flight: at ({x:.1f}, {y:.1f}), outside the fence"
+        return None
 
     def leave(self, key: VehicleId, reason: str, now: float) -> None:
-        """A vehicle leaves the swarm for good (refused, landed or stopped by the operator); if
+        """A vehicle leaves the swarm (refused, its battery low, landed or stopped by the
+        operator; the operator's landing is taken back by its takeoff); if
         it flies, as a lost vehicle does: the phase is planned again without it."""
         self.left_out[key] = reason
         self._event(VehicleRefused(key, reason))

@@ -62,7 +62,9 @@ class Tracked:
     it was found (again); losses: how often it was lost; autopilot, custom_mode: its latest
     HEARTBEAT's, heard at beat_s; kind: who runs its rule (None: not known yet); local,
     geodetic: its latest LOCAL_POSITION_NED and GLOBAL_POSITION_INT as (x, y) in the station's
-    local plane; altitude: metres above its home (GLOBAL_POSITION_INT's relative_alt)."""
+    local plane; altitude: metres above its home (GLOBAL_POSITION_INT's relative_alt); battery:
+    its charge left, per cent (SYS_STATUS's or BATTERY_STATUS's battery_remaining; None: not
+    reported)."""
 
     id: VehicleId
     heard_s: float
@@ -81,6 +83,7 @@ class Tracked:
     local: tuple[float, float] | None = None
     geodetic: tuple[float, float] | None = None
     altitude: float | None = None
+    battery: int | None = None
     warning: str | None = None
     """Its latest STATUSTEXT of severity WARNING or worse (why it refuses, as it says it)."""
     chunks: dict[int, str] = field(default_factory=dict)
@@ -210,6 +213,9 @@ class Swarm:
             vehicle.geodetic = self._geodetic(msg) or vehicle.geodetic
             if vehicle.geodetic is not None:
                 vehicle.altitude = msg.relative_alt / MM
+        elif kind in ("SYS_STATUS", "BATTERY_STATUS"):
+            if 0 <= msg.battery_remaining <= 100:  # -1: not measured
+                vehicle.battery = msg.battery_remaining
         elif kind == "COMMAND_ACK":
             if (
                 msg.command == dialect.MAV_CMD_COMPONENT_ARM_DISARM
