@@ -114,8 +114,9 @@ class Station:
             keep=self._keep_setpoints,
         )
         self.agenda = Agenda(started=not config.wait_for_operator)
+        self.planner = Planner(self.roster, self.agenda, self.reported)
         self.operator = Operator(
-            self.swarm, self.roster, self.pilots, self.agenda, config.groups, self.tell, self.now
+            self.swarm, self.roster, self.pilots, self.planner, config.groups, self.tell, self.now
         )
         self.inbox = Inbox(
             self.swarm,
@@ -127,7 +128,6 @@ class Station:
             self.now,
             self.operator.acknowledged,
         )
-        self.planner = Planner(self.roster, self.agenda, self.reported)
         self.orders = OrderStream(
             self.swarm, self.roster, self.pilots, config.order_period_s, self.inbox.take, self.now
         )

@@ -23,12 +23,11 @@ from gcs.control.requests import (
     reply,
 )
 from gcs.planning import formations
-from gcs.planning.fenced import scenario_problem
 from gcs.planning.scenario import Scenario, Step
-from gcs.station.agenda import Agenda
 from gcs.station.events import CommandAnswered, CommandReceived, Event
 from gcs.station.pilots import Pilots
 from gcs.station.pilots.pilot import ANSWER_TIMEOUT_S
+from gcs.station.planner import Planner
 from gcs.station.roster import Roster
 from gcs.station.swarm import Swarm, Tracked
 from protocol.errors import InputError
@@ -74,20 +73,21 @@ class _Pending:
 
 
 class Operator:
-    """The station's command surface: its swarm, roster, pilots and agenda, the groups named so
-    far, and the station's event and clock."""
+    """The station's command surface: its swarm, roster, pilots and planner (with its agenda),
+    the groups named so far, and the station's event and clock."""
 
     def __init__(
         self,
         swarm: Swarm,
         roster: Roster,
         pilots: Pilots,
-        agenda: Agenda,
+        planner: Planner,
         groups: dict[str, tuple[int, ...]],
         event: Callable[[Event], None],
         clock: Callable[[], float],
     ) -> None:
-        self.swarm, self.roster, self.pilots, self.agenda = swarm, roster, pilots, agenda
+        self.swarm, self.roster, self.pilots = swarm, roster, pilots
+        self.planner, self.agenda = planner, planner.agenda
         self.groups = dict(groups)
         self._event, self._clock = event, clock
         self._calls: queue.SimpleQueue[_Call] = queue.SimpleQueue()
@@ -235,7 +235,7 @@ class Operator:
         """One vehicle's hold, resume, land, kill or takeoff, through its pilot."""
         action = pending.request.command
         taking_off = action == Action.TAKEOFF
-        problem = self._cannot_take_off(key) if taking_off else self._cannot_act(key)
+        problem = self._cannot_act(key, taking_off)
         if problem is not None:
             pending.answers[key] = Answer(Result.REFUSED, problem)
             return
@@ -255,28 +255,19 @@ class Operator:
         else:
             pending.awaited[key] = awaited
 
-    def _cannot_act(self, key: VehicleId) -> str | None:
-        vehicle = self.swarm.vehicles.get(key)
-        if vehicle is None:
-            return "no such vehicle"
-        if vehicle.lost:
-            return "lost"
-        if key in self.roster.left_out:
-            return f"left out: {self.roster.left_out[key]}"
-        if not vehicle.armed:
-            return "not armed"
-        return None
-
-    def _cannot_take_off(self, key: VehicleId) -> str | None:
-        """Only a vehicle the operator landed takes off again (one flying has nothing to do)."""
+    def _cannot_act(self, key: VehicleId, taking_off: bool = False) -> str | None:
+        """Why a vehicle cannot be commanded (None: it can); only one the operator landed takes
+        off again."""
         vehicle = self.swarm.vehicles.get(key)
         if vehicle is None:
             return "no such vehicle"
         if vehicle.lost:
             return "lost"
         left = self.roster.left_out.get(key)
-        if left is not None and left != LANDED:
+        if left is not None and not (taking_off and left == LANDED):
             return f"left out: {left}"
+        if not vehicle.armed and not taking_off:
+            return "not armed"
         return None
 
     def _move_swarm(self, request: Request, targets: list[VehicleId]) -> dict[VehicleId, Answer]:
@@ -319,11 +310,8 @@ class Operator:
 
     def _outside_fence(self, step: Step) -> str | None:
         """How a conversion of the members from where they are leaves the station's fence."""
-        fence, members = self.roster.config.fence, self.roster.members
-        if fence is None:
-            return None
-        conversion = Scenario("convert", len(members), step.area, (step,))
-        problem = scenario_problem(fence, self.swarm.positions(members), conversion)
+        conversion = Scenario("convert", len(self.roster.members), step.area, (step,))
+        problem = self.planner.outside_fence(conversion)
         return None if problem is None else f"the plan leaves the fence: {problem}"
 
     def _scenario(self, action: Action) -> str:
