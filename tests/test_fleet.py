@@ -35,7 +35,7 @@ from protocol.errors import InputError
 from protocol.impair import Impairment
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, StateFlag, dialect
 from protocol.messages import position_target
-from vehicle_sim import vehicle as vehicle_module
+from vehicle_sim import slot_decisions
 from vehicle_sim.autopilot import PlainConfig
 from vehicle_sim.common import CommonConfig
 from vehicle_sim.firmware import ARDUPILOT
@@ -43,7 +43,8 @@ from vehicle_sim.fleet import IMPAIRED_WAIT_S, Fleet, serve_fleet
 from vehicle_sim.paper import random_start
 from vehicle_sim.params import RuleParams
 from vehicle_sim.process import MAX_WAIT_S, open_link, vehicle_of
-from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
+from vehicle_sim.slot_decisions import decide_together
+from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 RULE = RuleParams(sigma=1.5, u_max=4.5)
 ARM = dialect.MAV_CMD_COMPONENT_ARM_DISARM
@@ -88,7 +89,7 @@ def relay(vehicles: list[Vehicle], states: list) -> None:
 def test_deciding_together_moves_each_vehicle_bit_for_bit_as_it_moves_alone(monkeypatch):
     alone, together = crowd(), crowd()
     calls = []
-    rule = vehicle_module.slot_moves
+    rule = slot_decisions.slot_moves
 
     def counted(ids, *args, **kwargs):
         calls.append(len(ids))
@@ -96,9 +97,9 @@ def test_deciding_together_moves_each_vehicle_bit_for_bit_as_it_moves_alone(monk
 
     for _ in range(12):
         single = [vehicle.decide(0.0) for vehicle in alone]
-        monkeypatch.setattr(vehicle_module, "slot_moves", counted)
+        monkeypatch.setattr(slot_decisions, "slot_moves", counted)
         batched = decide_together(together, 0.0)
-        monkeypatch.setattr(vehicle_module, "slot_moves", rule)
+        monkeypatch.setattr(slot_decisions, "slot_moves", rule)
         assert [s.to_dict() for s in batched] == [s.to_dict() for s in single]
         relay(alone, single)
         relay(together, batched)

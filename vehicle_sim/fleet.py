@@ -5,10 +5,10 @@ on the wire they are N vehicle processes, served by one loop.
 The loop waits on every socket at once, keeps the clocks of `vehicle_sim.process.serve` (each
 vehicle's messages once a second and at its telemetry rate; in real time one slot timer for all)
 and decides the slot of every vehicle that decides with one call of the rule
-(`vehicle_sim.vehicle.decide_together`). In lockstep the vehicles ticked decide together once the
-frames that came are handled; a vehicle's frames after its tick wait for that decision, as they
-would in a process of its own. Plain autopilots have no rule: each flies its step on the one
-clock.
+(`vehicle_sim.slot_decisions.decide_together`). In lockstep the vehicles ticked decide together
+once the frames that came are handled; a vehicle's frames after its tick wait for that decision,
+as they would in a process of its own. Plain autopilots have no rule: each flies its step on the
+one clock.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from protocol.mavlink import HEARTBEAT_PERIOD_S, MAVLinkMessage
 from protocol.timers import Timer
 from vehicle_sim.common import CommonConfig, CommonVehicle, Reply
 from vehicle_sim.process import MAX_WAIT_S, open_link, report_line, until_stopped, vehicle_of
-from vehicle_sim.vehicle import Vehicle, decide_together
+from vehicle_sim.slot_decisions import decide_together
+from vehicle_sim.vehicle import Vehicle
 
 IMPAIRED_WAIT_S = 0.005
 """While an impaired link holds datagrams back, the loop polls it at least this often."""

@@ -4,15 +4,13 @@ one decision of the follower rule per slot. The process around it is `vehicle_si
 The follower rule is `vehicle_sim.follower_rule.slot_moves`, with the noise keyed by the vehicle's
 swarm-wide id (its system id in the first network), so with the same seed it draws what the batch
 simulator draws for it. Its goal and its neighbours' positions are what reached it over the link
-(float32). `decide_together` decides the slot of many vehicles in one call of the rule (a fleet in
-one process); a vehicle alone is a fleet of one (m = 1).
+(float32). `vehicle_sim.slot_decisions.decide_together` decides the slot of many vehicles in one
+call of the rule (a fleet in one process); a vehicle alone is a fleet of one (m = 1).
 """
 
 from __future__ import annotations
 
 import math
-from collections import defaultdict
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,9 +35,10 @@ from vehicle_sim.common import (
     check_rate,
 )
 from vehicle_sim.failsafe import Failsafe, FailsafeTimes, Transition
-from vehicle_sim.follower_rule import Neighbours, forgotten, holds, slot_moves, too_stale
+from vehicle_sim.follower_rule import Neighbours, forgotten, holds, too_stale
 from vehicle_sim.params import RuleParams
 from vehicle_sim.setpoints import setpoint_problem, target_echo
+from vehicle_sim.slot_decisions import decide_together
 
 
 @dataclass(frozen=True)
@@ -448,49 +447,6 @@ class Vehicle(CommonVehicle):
     def report(self) -> dict:
         """The final state, exact: float64 position, next slot, refusals by reason."""
         return super().report() | {"slot": self.slot}
-
-
-def decide_together(vehicles: Sequence[Vehicle], now: float) -> list[MAVLinkMessage]:
-    """Every vehicle's decision for its slot, the rule called once for all that consult it (once
-    per slot, seed and rule parameters they share; it is elementwise over vehicles, so each
-    vehicle moves as it would alone); returns their FORMATION_STATEs, in order."""
-    inputs = [vehicle.slot_inputs(now) for vehicle in vehicles]
-    moves, arrived = np.zeros((len(vehicles), 2)), np.zeros(len(vehicles), bool)
-    groups: defaultdict[tuple, list[int]] = defaultdict(list)
-    for i, (vehicle, given) in enumerate(zip(vehicles, inputs, strict=True)):
-        if given.goal is not None:
-            groups[vehicle.slot, vehicle.config.seed, vehicle.config.rule].append(i)
-    for (slot, seed, rule), members in groups.items():
-        moves[members], arrived[members] = slot_moves(
-            np.array([vehicles[i].config.vehicle_id for i in members]),
-            np.array([vehicles[i].position for i in members]),
-            np.array([inputs[i].goal for i in members]),
-            _stacked([inputs[i].neighbours for i in members]),
-            slot=slot,
-            seed=seed,
-            params=rule,
-            held=np.array([inputs[i].held for i in members]),
-        )
-    return [
-        vehicle.conclude(given, moves[i], bool(arrived[i]))
-        for i, (vehicle, given) in enumerate(zip(vehicles, inputs, strict=True))
-    ]
-
-
-def _stacked(rows: Sequence[Neighbours]) -> Neighbours:
-    """Several vehicles' neighbours (one row each) as one Neighbours, padded to the longest with
-    absent entries."""
-    k = max(row.ids.shape[1] for row in rows)
-
-    def column(name: str) -> np.ndarray:
-        arrays = [getattr(row, name) for row in rows]
-        return np.concatenate(
-            [np.pad(a, [(0, 0), (0, k - a.shape[1])] + [(0, 0)] * (a.ndim - 2)) for a in arrays]
-        )
-
-    return Neighbours(
-        *(column(name) for name in ("ids", "positions", "present", "arrived", "ages"))
-    )
 
 
 def _told(transition: Transition | None) -> Reply:

@@ -47,7 +47,8 @@ from protocol.mavlink import VEHICLE_COMPID, MAVLinkMessage, VehicleId, dialect
 from protocol.messages import global_position_target, stream_requests
 from protocol.signing import keep_fresh, sign_outgoing
 from vehicle_sim.fence import Fence
-from vehicle_sim.vehicle import Vehicle, VehicleConfig, decide_together
+from vehicle_sim.slot_decisions import decide_together
+from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 KIND_WAIT_S = 2.5
 """A PX4 or ArduPilot heartbeat with no FORMATION_STATE for this long is a stock autopilot: the
