@@ -135,7 +135,7 @@ STARTS = np.array([[-20.0, -20.0], [20.0, -20.0], [20.0, 20.0], [-20.0, 20.0]])
 def test_a_plan_inside_the_fence_passes_and_one_whose_slots_leave_it_is_named():
     assert scenario_problem(SQUARE, STARTS, line_scenario(Step("circle", Mode.CENTER))) is None
     far = line_scenario(Step("line"), Step("circle", Mode.CENTER, center=(300.0, 0.0)))
-    assert problem_of(far) == "step 2, approach: robots 1, 2, 3, 4 would end outside it"
+    assert problem_of(far) == "step 2, approach: robots 0, 1, 2, 3 would end outside it"
     wide = line_scenario(Step("line", area=90000.0))
     assert re.fullmatch(r"step 1, line \(center\): slots \d, \d are outside it", problem_of(wide))
 
@@ -150,10 +150,10 @@ def test_a_path_across_a_notch_and_a_start_outside_are_named():
     starts = np.array([[20.0, 80.0], [10.0, 10.0], [90.0, 10.0], [20.0, 30.0]])
     goals = np.array([[80.0, 80.0], [10.0, 20.0], [90.0, 20.0], [25.0, 30.0]])
     phase = Phase("across", PhaseKind.CENTER, goals, 0.0)
-    assert phase_problem(U_SHAPE, starts, phase) == "across: robot 1 would leave it on the way"
+    assert phase_problem(U_SHAPE, starts, phase) == "across: robot 0 would leave it on the way"
     outside = starts + [[0.0, 0.0], [0.0, 0.0], [20.0, 0.0], [0.0, 0.0]]
     assert scenario_problem(U_SHAPE, outside, line_scenario(Step("line"))) == (
-        "robot 3 would start outside it"
+        "robot 2 would start outside it"
     )
 
 
@@ -164,7 +164,7 @@ def test_the_launcher_refuses_a_plan_outside_the_fence_before_starting_anything(
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.splitlines()[-1] == (
         "formation launch: error: the plan leaves the fence: step 3, triangle (center): "
-        "slot 1 is outside it"
+        "slot 0 is outside it"
     )
     assert "found" not in done.stderr  # no vehicle was started
 
@@ -204,3 +204,14 @@ def test_the_operators_conversion_that_would_leave_the_fence_is_refused(fleet, h
     assert station.operator.call({"command": "convert", "shape": "square"}, "test")["ok"]
     thread.join(timeout=120)
     assert [r.report.name for r in outcome["r"]][-2:] == ["square (center)", "circle (center)"]
+
+
+def test_formation_plan_refuses_a_conversion_that_leaves_the_fence(tmp_path):
+    fence = write(tmp_path, {"polygon": [[-300, -300], [300, -300], [300, 300], [-300, 300],
+                                         [-300, -300]]})  # fmt: skip
+    assert formation("plan", "--formation=circle", f"--fence={fence}").returncode == 0
+    far = formation("plan", "--formation=circle", "--center=900,0", f"--fence={fence}")
+    assert far.returncode == 2 and far.stderr.splitlines()[-1] == (
+        "formation plan: error: the plan leaves the fence: approach: robots 0, 1, 2, 3, 4, 5, 6, "
+        "7, 8, 9, 10, 11, 12, 13, 14 would end outside it"
+    )

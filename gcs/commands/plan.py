@@ -1,4 +1,5 @@
-"""`formation plan`: compute and show the arrangement for one conversion."""
+"""`formation plan`: compute and show the arrangement for one conversion (refused if it leaves
+`--fence`)."""
 
 from __future__ import annotations
 
@@ -7,13 +8,19 @@ import json
 
 from gcs.options import add_conversion_options, add_scene_options, formation_and_start
 from gcs.output.tables import format_table
+from gcs.planning.fenced import plan_problem
 from gcs.planning.plan import Plan, plan_conversion
+from protocol.errors import InputError
+from vehicle_sim.fence import load_fence
+from vehicle_sim.options import add_fence_option, add_origin_option
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("plan", help="compute the arrangement for a formation")
     add_scene_options(parser)
     add_conversion_options(parser)
+    add_fence_option(parser)
+    add_origin_option(parser)
     parser.add_argument("--json", action="store_true", help="print the plan as JSON")
     parser.add_argument("--plot", metavar="PNG", help="draw start points, slots and assignment")
     return parser
@@ -24,6 +31,10 @@ def run(args: argparse.Namespace) -> int:
     plan = plan_conversion(
         start, formation, args.mode, args.center, args.leader, args.d0, args.tree
     )
+    if args.fence is not None:
+        problem = plan_problem(load_fence(args.fence, args.origin), start, plan)
+        if problem is not None:
+            raise InputError(f"the plan leaves the fence: {problem}")
     print(json.dumps(plan_to_json(plan, start), indent=2) if args.json else describe(plan, start))
     if args.plot:
         from gcs.output.plots import plot_plan

@@ -9,7 +9,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from gcs.planning import formations
-from gcs.planning.plan import Phase, plan_conversion
+from gcs.planning.plan import Phase, Plan, plan_conversion
 from gcs.planning.scenario import Scenario, Step
 from vehicle_sim.fence import Fence
 
@@ -52,15 +52,26 @@ def scenario_problem(fence: Fence, starts: np.ndarray, scenario: Scenario) -> st
         plan = plan_conversion(
             positions, formation, step.mode, center, step.leader, step.d0, step.tree
         )
-        for phase in plan.phases:
-            problem = phase_problem(fence, positions, phase)
-            if problem is not None:
-                return f"step {number}, {problem}"
-            positions = phase.goals
+        problem = plan_problem(fence, positions, plan)
+        if problem is not None:
+            return f"step {number}, {problem}"
+        positions = plan.phases[-1].goals
+    return None
+
+
+def plan_problem(fence: Fence, starts: np.ndarray, plan: Plan) -> str | None:
+    """How one conversion's plan flown from starts leaves the fence: its first phase that does."""
+    positions = np.asarray(starts, dtype=float)
+    for phase in plan.phases:
+        problem = phase_problem(fence, positions, phase)
+        if problem is not None:
+            return problem
+        positions = phase.goals
     return None
 
 
 def _named(what: str, indices: Iterable[int]) -> str:
-    """Indices as people count them (from 1), after what they are: "slot 2", "slots 1, 3"."""
-    numbers = [str(int(i) + 1) for i in indices]
+    """Indices as `formation plan`'s tables number robots and slots (from 0), after what they
+    are: "slot 2", "slots 0, 3"."""
+    numbers = [str(int(i)) for i in indices]
     return f"{what}{'s' if len(numbers) > 1 else ''} {', '.join(numbers)}"
