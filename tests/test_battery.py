@@ -106,7 +106,8 @@ def test_a_station_flies_on_without_a_vehicle_whose_battery_ran_low(fleet, hub):
     ]
     vehicles = fleet(configs, hub.port)
     events = Events()
-    station = Station(hub, StationConfig(5, slot_rate=20.0, wait_s=30.0), events)
+    config = StationConfig(5, slot_rate=20.0, wait_s=30.0, battery_return=10.0)  # no return
+    station = Station(hub, config, events)
     steps = tuple(Step(shape, Mode.CENTER) for shape in ("line", "circle") * 4)
     outcome: dict = {}
     thread = threading.Thread(

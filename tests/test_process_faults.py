@@ -4,11 +4,13 @@ vehicle added mid-run, the ground station killed (and restarted), a lossy radio.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import pytest
 from harness import free_port, gcs_port, receive, vehicle_args
 
+from gcs.evaluation.report import SimParams
 from gcs.recording.reader import read_recording
 from gcs.recording.summary import link_counters
 from protocol.link import Link, Received
@@ -173,3 +175,29 @@ def test_thirty_percent_loss_with_jitter_costs_time_not_safety(spawn, tmp_path):
     impaired = counters["impaired"]
     sent = impaired["dropped_out"] + counters["tx_frames"]
     assert 0.25 < impaired["dropped_out"] / sent < 0.35
+
+
+def test_a_vehicle_low_on_battery_flies_home_and_lands_while_the_others_plan_again(spawn, tmp_path):
+    log = tmp_path / "run.mcap"
+    gcs = spawn(*gcs_args("--vehicles=5", "--formation=circle", "--battery-min=0", f"--log={log}"))
+    port = gcs_port(gcs)
+    start_vehicles(spawn, port, (1, 2, 4, 5), 5)
+    start_vehicles(spawn, port, (3,), 5, 0, "--battery-start=28", "--battery-endurance=100")
+    first, again = results(gcs)
+    assert first["interrupted"] and first["vehicles"] == 5
+    assert again["reached"] and again["vehicles"] == 4 and again["collisions"] == 0
+    recording = read_recording(log)
+    kinds = {kind: [e.data for e in recording.events if e.kind == kind] for kind in
+             ("vehicle_refused", "vehicle_home", "replanned", "vehicle_status")}  # fmt: skip
+    (left,) = kinds["vehicle_refused"]
+    assert left["vehicle"] == 3 and left["reason"].endswith("%: returning home")
+    (home,) = kinds["vehicle_home"]
+    assert home["vehicle"] == 3 and math.dist(home["at"], random_start(5, 0)[2]) <= 0.5
+    assert kinds["replanned"][0]["left"] == [3]
+    assert {"vehicle": 3, "severity": dialect.MAV_SEVERITY_INFO, "text": "landed"} in kinds[
+        "vehicle_status"
+    ]
+    for scene in recording.scenes:  # the vehicle flying home among the others: none collide
+        points = list(scene.positions.values())
+        closest = min(math.dist(p, q) for i, p in enumerate(points) for q in points[i + 1 :])
+        assert closest >= SimParams().collision_distance

@@ -3,6 +3,7 @@ stations flying vehicles served by threads that fall silent, join late, or outli
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -25,6 +26,7 @@ from gcs.station.membership import (
     phase_without,
 )
 from gcs.station.observer import EventKind
+from vehicle_sim.battery import BatteryParams
 from vehicle_sim.failsafe import FailsafeTimes
 from vehicle_sim.paper import random_start
 from vehicle_sim.vehicle import VehicleConfig
@@ -237,3 +239,47 @@ def test_a_vehicle_holding_in_its_failsafe_is_resumed_by_the_next_order(fleet, h
     assert result.report.reached and result.report.collisions == 0
     held = [e for e in events.of(EventKind.VEHICLE_STATUS) if "holding" in e["text"]]
     assert held, "no vehicle ever held: the test shows nothing"
+
+
+class Scenes(Events):
+    """Every event, and every slot's reported positions by vehicle."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.scenes: list[dict] = []
+
+    def scene(self, time_s, positions, goals, slots, references) -> None:
+        self.scenes.append(dict(positions))
+
+
+@pytest.mark.parametrize("lockstep", [False, True], ids=["real time", "lockstep"])
+def test_a_vehicle_low_on_battery_flies_home_and_lands_while_the_rest_plan_again(
+    fleet, hub, lockstep
+):
+    everyone = configs(5, lockstep=lockstep)
+    tired = BatteryParams(endurance_s=100.0, start=0.28, spread=0.0)
+    everyone[2] = dataclasses.replace(everyone[2], battery=tired)
+    vehicles = fleet(everyone, hub.port)
+    events = Scenes()
+    config = StationConfig(
+        5, slot_rate=RATE, lockstep=lockstep, lost_after_s=0.5, wait_s=30.0, battery_min=0.0
+    )
+    station = Station(hub, config, events)
+    first, *rest = station.run(circles(5))
+    assert first.interrupted and first.vehicles == 5
+    assert [r.report.name for r in rest] == ["circle (center)", "line (center)"]
+    assert all(r.report.reached and r.vehicles == 4 and r.report.collisions == 0 for r in rest)
+    (left,) = events.of(EventKind.VEHICLE_REFUSED)
+    assert left["vehicle"] == 3 and left["reason"].endswith("%: returning home")
+    (home,) = events.of(EventKind.VEHICLE_HOME)
+    assert home["vehicle"] == 3
+    tired_vehicle = vehicles[2]
+    assert not tired_vehicle.armed and tired_vehicle.battery.percent >= 10
+    assert np.hypot(*(tired_vehicle.position - everyone[2].start)) <= 0.5
+    flown_home = [scene for scene in events.scenes if 3 in scene and len(scene) == 5]
+    assert flown_home, "the vehicle flying home is in the scene beside the four"
+    closest = min(
+        np.hypot(*np.subtract(scene[3], scene[other])) for scene in flown_home for other in scene
+        if other != 3
+    )  # fmt: skip
+    assert closest >= config.sim.collision_distance

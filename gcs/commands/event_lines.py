@@ -62,6 +62,8 @@ class ProgressLines(NullObserver):
             down, up = len(data["landed"]), len(data["not_landed"])
             late = f", {up} not landed" if up else ""
             return f"{down} vehicle(s) landed and disarmed in {data['after_s']:.1f} s{late}"
+        if kind == EventKind.VEHICLE_HOME:
+            return f"vehicle {name} home after {data['flown_s']:.1f} s: landing"
         if kind == EventKind.VEHICLE_STATUS:
             said = (data["vehicle"], data["text"])
             if time_s - self._said.get(said, -math.inf) < REPEAT_S:

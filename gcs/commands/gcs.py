@@ -27,7 +27,7 @@ from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
 from gcs.station.agenda import check_commands
-from gcs.station.config import BATTERY_MIN
+from gcs.station.config import BATTERY_MIN, BATTERY_RETURN
 from gcs.station.membership import ADMIT_AFTER_S, LOSS_POLICIES, LossPolicy
 from gcs.station.observer import Observers
 from gcs.station.pilots.handshake import READY_TIMEOUT_S
@@ -116,6 +116,14 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
     add_fence_option(parser)
     add_battery_land_option(parser)
     parser.add_argument(
+        "--battery-return",
+        type=float,
+        default=BATTERY_RETURN,
+        metavar="PCT",
+        help="a member that reports less charge (per cent) leaves the formation, flies home "
+        f"and lands there, while the rest plan again without it (default {BATTERY_RETURN:g})",
+    )
+    parser.add_argument(
         "--battery-min",
         type=float,
         default=BATTERY_MIN,
@@ -140,6 +148,12 @@ def station_config(
     flight_altitude(args.altitude)
     if not (math.isfinite(args.battery_min) and 0 <= args.battery_min <= 100):
         raise InputError(f"--battery-min must be in [0, 100], got {args.battery_min}")
+    land = battery_land(args)
+    if not (math.isfinite(args.battery_return) and land <= args.battery_return <= 100):
+        raise InputError(
+            f"--battery-return must be in [--battery-land ({land:g}), 100], "
+            f"got {args.battery_return}"
+        )
     if not (math.isfinite(args.ready_timeout) and args.ready_timeout > 0):
         raise InputError(f"--ready-timeout must be > 0, got {args.ready_timeout}")
     if args.min_vehicles is not None and not 2 <= args.min_vehicles <= swarm.size:
@@ -164,7 +178,8 @@ def station_config(
         groups=dict(args.group),
         wait_for_operator=args.wait_for_operator,
         fence=swarm.fence,
-        battery_land=battery_land(args),
+        battery_land=land,
+        battery_return=args.battery_return,
         battery_min=args.battery_min,
     )
 

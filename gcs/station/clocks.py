@@ -83,13 +83,14 @@ class Lockstep(Clock):
         """Relay every state to its receivers, tick, wait for every decision."""
         station, vehicles = self.station, self.station.swarm.vehicles
         station.observe_slot(flight)
-        for key in flight.members:
+        for key in flight.members + station.roster.homing.ids():
             station.relay.relay(key, vehicles[key].state)
         slot = station.slot
         self._tick = dialect.MAVLink_formation_tick_message(slot, flight.number)
         self._tick_sent_s = now = station.now()
-        station.inbox.take(station.pilots.slot(station.roster.flying(), self._tick, now))
-        station.wait(lambda: all(vehicles[s].decided(slot) for s in station.roster.flying()))
+        moving = station.roster.moving()
+        station.inbox.take(station.pilots.slot(moving, self._tick, now))
+        station.wait(lambda: all(vehicles[s].decided(slot) for s in moving))
         self._tick = None
         station.slot += 1
         return all(vehicles[s].settled() for s in station.roster.flying())
@@ -102,7 +103,7 @@ class Lockstep(Clock):
         if self._tick is None or now - self._tick_sent_s < self.station.config.retry_s:
             return
         self._tick_sent_s = now
-        self.station.pilots.remind(self.station.roster.flying(), self._tick)
+        self.station.pilots.remind(self.station.roster.moving(), self._tick)
 
 
 class RealTime(Clock):
@@ -124,7 +125,7 @@ class RealTime(Clock):
 
     def begin(self, flight: Flight) -> None:
         """Route the states from the start."""
-        self.station.relay.route(flight.members, flight.orders, self.station.reported())
+        self.station.route(flight, self.station.reported())
 
     def slot(self, flight: Flight, until_s: float) -> bool:
         """Let the vehicles run until the slot's end, then sample the swarm."""
@@ -137,7 +138,7 @@ class RealTime(Clock):
         station.observe_slot(flight)
         self._keep_pace()
         station.slot += 1
-        station.inbox.take(station.pilots.slot(roster.flying(), None, station.now()))
+        station.inbox.take(station.pilots.slot(roster.moving(), None, station.now()))
         vehicles = station.swarm.vehicles
         settled = all(vehicles[s].settled() for s, _ in flight.flying(roster.lost))
         return flight.acknowledged(station.pilots, roster.lost) and settled

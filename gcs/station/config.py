@@ -16,6 +16,8 @@ from vehicle_sim.rates import setpoint_period_for
 
 BATTERY_MIN = 30.0
 """A vehicle with less charge (per cent) does not start the flight."""
+BATTERY_RETURN = 25.0
+"""A member with less charge (per cent) flies home and lands."""
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,7 @@ class StationConfig:
     commands; wait_for_operator: fly nothing until the operator's `start`; fence: the plan must
     stay inside it (None: no fence of the station's; the vehicles keep their arena);
     battery_land: a member whose battery reports less (per cent) is landed and left out;
+    battery_return: a member whose battery reports less leaves and flies home (then lands);
     battery_min: a vehicle reporting less before the first plan is left out (pre-flight)."""
 
     vehicles: int
@@ -54,6 +57,7 @@ class StationConfig:
     wait_for_operator: bool = False
     fence: Fence | None = None
     battery_land: float = LAND_BELOW * 100
+    battery_return: float = BATTERY_RETURN
     battery_min: float = BATTERY_MIN
 
     @property

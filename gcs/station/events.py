@@ -97,6 +97,16 @@ class Landed(Event):
 
 
 @dataclass(frozen=True)
+class VehicleHome(Event):
+    """flown_s: since it was sent home (`gcs.station.homing`); at: where it reports being."""
+
+    event_kind = EventKind.VEHICLE_HOME
+    vehicle: VehicleId
+    flown_s: float
+    at: Point
+
+
+@dataclass(frozen=True)
 class VehicleStatus(Event):
     event_kind = EventKind.VEHICLE_STATUS
     vehicle: VehicleId

@@ -64,7 +64,11 @@ class Inbox:
             self._state(self.swarm.taken(key, state), state)
 
     def _state(self, vehicle: Tracked, msg: MAVLinkMessage) -> None:
-        """A vehicle's FORMATION_STATE (or a hosted one's): counted, and to the clock."""
+        """A vehicle's FORMATION_STATE (or a hosted one's): counted, and to the clock (a vehicle
+        flying home's, to the clock only)."""
+        if vehicle.id in self.roster.homing:
+            self._slots.state(vehicle, msg)
+            return
         robot = self.roster.robot.get(vehicle.id)
         if robot is None and self.roster.members:
             if self.roster.room() <= 0:

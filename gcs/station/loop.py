@@ -19,6 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from gcs.control.requests import Action
 from gcs.evaluation.neighbours import sensing_radius
 from gcs.evaluation.phase_end import PhaseEnd
 from gcs.planning.orders import goals, orders_for
@@ -156,6 +157,7 @@ class Station:
             while (item := self.agenda.next_item()) is not None:
                 results += self._fly_item(item)
                 self.wait(lambda: not self.agenda.waiting)
+            self._bring_home()
             self._land(everyone=self.agenda.land_all)
             self.wait(self.operator.answered)  # the vehicles' answers to the last commands
         finally:
@@ -189,10 +191,28 @@ class Station:
         self._phase_number = max(state.phase for state in states)
         self.slot = self.clock.first_slot(states)
 
+    def _bring_home(self) -> None:
+        """The run is over: the vehicles flying home get there and land, and are down (within
+        config.ready_timeout_s; in lockstep, whose slots are over, they land where they are)."""
+        homing, began = self.roster.homing, self.now()
+        if self.config.lockstep:
+            for key in homing.ids():
+                self.roster.leave(key, "the run is over: landed on its way home", began)
+                self.pilots.act(key, Action.LAND, began)
+        sent = [key for key in homing.sent if not self.swarm.vehicles[key].lost]
+
+        def down() -> bool:
+            if self.now() - began > self.config.ready_timeout_s:
+                return True
+            return not homing.ids() and all(map(self.pilots.landed, sent))
+
+        self.wait(down)
+
     def _land(self, everyone: bool) -> None:
-        """The run is over: land the stock autopilots flying (every vehicle, after a return
-        home), and wait until they are down and disarmed (or config.ready_timeout_s)."""
-        keys = [key for key in self.roster.flying() if everyone or key in self.pilots.adopted]
+        """The run is over: land the stock autopilots flying or flying home (every vehicle,
+        after a return home), and wait until they are down and disarmed (or
+        config.ready_timeout_s)."""
+        keys = [key for key in self.roster.moving() if everyone or key in self.pilots.adopted]
         if not keys:
             return
         began, timeout = self.now(), self.config.ready_timeout_s
@@ -271,11 +291,21 @@ class Station:
         return self.roster.interrupting() or self.agenda.interrupted is not None
 
     def observe_slot(self, flight: Flight) -> None:
-        """The slot's positions: who gets whose state, tally and scene."""
+        """The slot's positions: who gets whose state, tally and scene (the vehicles flying
+        home in it, their homes their goals)."""
         positions = self.reported()
-        index, present = self.relay.route(flight.members, flight.orders, positions)
+        index, present = self.route(flight, positions)
         flight.tally.observe(positions, index, present, self.config.sim.collision_distance)
-        self.observer.scene(time.time(), *flight.scene(positions))
+        shown, aims, slots, references = flight.scene(positions)
+        for key, home in self.roster.homing.goals().items():
+            shown[key], aims[key] = self.swarm.vehicles[key].position, home
+        self.observer.scene(time.time(), shown, aims, slots, references)
+
+    def route(self, flight: Flight, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`Relay.route` of the members at these positions and the vehicles flying home."""
+        homing = self.roster.homing.ids()
+        at = self.swarm.positions(homing)
+        return self.relay.route(flight.members, flight.orders, positions, homing, at)
 
     # -- the loop -----------------------------------------------------------------------------
 
@@ -328,6 +358,7 @@ class Station:
     def _stream_orders(self) -> None:
         if self._flight is not None:
             self.orders.send(self._flight)
+        self.orders.send_home()
 
     def _keep_setpoints(self) -> None:
         """On the beacon's thread, while the phase flown stays the same."""

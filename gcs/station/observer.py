@@ -30,6 +30,8 @@ class EventKind(StrEnum):
     boots, its climb), or on its way down."""
     LANDED = "landed"
     """The run is over: the vehicles told to land are down (or given up)."""
+    VEHICLE_HOME = "vehicle_home"
+    """A vehicle sent home on a low battery is there, and lands."""
     VEHICLE_STATUS = "vehicle_status"
     """A vehicle's STATUSTEXT (its failsafe entered and left, refusals)."""
     REPLANNED = "replanned"

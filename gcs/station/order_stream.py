@@ -41,6 +41,12 @@ class OrderStream:
                 self._take(pilot.order(vehicle, order, now))
             flight.sent_s[i] = now  # sent, or found acknowledged: looked at again in a period
 
+    def send_home(self) -> None:
+        """The setpoints of the vehicles flying home that are due (`Homing.due`)."""
+        now = self._clock()
+        for key, order in self.roster.homing.due(now, self.period_s):
+            self._take(self.pilots.of(key).order(self.swarm.vehicles[key], order, now))
+
     def keep_setpoints(self, flight: Flight) -> None:
         """On the beacon's thread: each setpoint streamed to a vehicle of ours again once it is
         a period old (stock autopilots' streams are their pilots')."""

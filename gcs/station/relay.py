@@ -22,20 +22,29 @@ class Relay:
         self._receivers: dict[VehicleId, list[VehicleId]] = {}
 
     def route(
-        self, members: Sequence[VehicleId], orders: Orders, positions: np.ndarray
+        self,
+        members: Sequence[VehicleId],
+        orders: Orders,
+        positions: np.ndarray,
+        homing: Sequence[VehicleId] = (),
+        homing_at: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Who gets whose states from now on: its neighbours (it is theirs) and its followers;
-        returns the neighbours (`gcs.evaluation.neighbours.neighbours`)."""
-        index, present = neighbours(positions, self._radius)
+        returns the members' neighbours among themselves (`gcs.evaluation.neighbours`). The
+        vehicles flying home (at homing_at) sense and are sensed as members are, and follow no
+        one."""
+        everyone = [*members, *homing]
+        at = positions if not homing else np.vstack([positions, homing_at])
+        index, present = neighbours(at, self._radius)
         followers: dict[int, list[int]] = {}
         for i, reference in enumerate(orders.reference):
             if reference >= 0:
                 followers.setdefault(int(reference), []).append(i)
         self._receivers = {
-            key: [members[i] for i in {*index[j][present[j]], *followers.get(j, ())}]
-            for j, key in enumerate(members)
+            key: [everyone[i] for i in {*index[j][present[j]], *followers.get(j, ())}]
+            for j, key in enumerate(everyone)
         }
-        return index, present
+        return (index, present) if not homing else neighbours(positions, self._radius)
 
     def relay(self, sender: VehicleId, state: MAVLinkMessage) -> None:
         """A vehicle's state to the vehicles that get it."""

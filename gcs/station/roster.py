@@ -20,10 +20,12 @@ from gcs.station.events import (
     Event,
     Replanned,
     VehicleAdmitted,
+    VehicleHome,
     VehicleLost,
     VehicleRefused,
     VehicleWaiting,
 )
+from gcs.station.homing import Homing
 from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
 from gcs.station.pilots import Pilots
 from gcs.station.swarm import Swarm, Tracked
@@ -73,7 +75,9 @@ class Roster:
         self._waiting: dict[tuple[VehicleId, str], float] = {}
         """When each vehicle on its way to flight was said to wait for each thing."""
         self.homes: dict[VehicleId, tuple[float, float]] = {}
-        """Where each vehicle was when it joined the swarm: where the operator's return takes it."""
+        """Where each vehicle was when it joined the swarm: where a return takes it."""
+        self.homing = Homing()
+        """The vehicles that left on a low battery, flying home."""
 
     @property
     def members(self) -> list[VehicleId]:
@@ -103,6 +107,10 @@ class Roster:
         """The members not lost since the phase was planned."""
         return [s for s in self.members if s not in self.lost]
 
+    def moving(self) -> list[VehicleId]:
+        """The vehicles the rule moves: the members flying, and those flying home."""
+        return self.flying() + self.homing.ids()
+
     def interrupting(self) -> bool:
         """Whether the phase must end: a vehicle was lost a slot period ago or more, or one was
         admitted (`replan`). The slot's wait takes out together the vehicles that fell silent
@@ -126,6 +134,8 @@ class Roster:
             self._event(VehicleLost(vehicle.id, silent))
             self.admitted.pop(vehicle.id, None)
             self.pilots.drop(vehicle.id)
+            if vehicle.id in self.homing:
+                self.homing.end(vehicle.id)
             if vehicle.id not in self.robot or vehicle.id in self.lost:
                 continue
             if self.config.on_loss == LossPolicy.ABORT:
@@ -136,17 +146,30 @@ class Roster:
     def leave_out_unfit(self, now: float) -> None:
         """A stock autopilot that refused arming or its mode, or never answered, is left out
         (if it flies, as a lost vehicle is: the phase is planned again without it); so is a
-        vehicle whose battery fell below the landing charge, landed where it is (ours land by
-        themselves)."""
+        member whose battery fell below the return charge, sent home (`Homing`), and one below
+        the landing charge, landed where it is (ours land by themselves). A vehicle home
+        lands."""
         for key, reason in self.pilots.failures().items():
             if key not in self.left_out:
                 self.leave(key, reason, now)
-        land_below = self.config.battery_land
-        for key in self.members:
+        for key in self.members + self.homing.ids():
             battery = self.swarm.vehicles[key].battery
-            if battery is not None and battery < land_below and key not in self.left_out:
-                self.pilots.act(key, Action.LAND, now)
-                self.leave(key, f"battery {battery}%: landed", now)
+            if battery is None or (key in self.left_out and key not in self.homing):
+                continue
+            if battery < self.config.battery_land:
+                self._land(key, f"battery {battery}%: landed", now)
+            elif battery < self.config.battery_return and key not in self.homing:
+                self.leave(key, f"battery {battery}%: returning home", now)
+                self.homing.send(key, self.homes[key], now)
+        for key in self.homing.arrived(self.swarm.vehicles):
+            self.pilots.act(key, Action.LAND, now)
+            at = self.swarm.vehicles[key].position
+            self._event(VehicleHome(key, now - self.homing.end(key), at))
+
+    def _land(self, key: VehicleId, reason: str, now: float) -> None:
+        """Landed where it is, and out of the swarm."""
+        self.pilots.act(key, Action.LAND, now)
+        self.leave(key, reason, now)
 
     def start(self, now: float) -> None:
         """The first plan's members: the vehicles ready that pass their pre-flight checks (the
@@ -155,8 +178,7 @@ class Roster:
         for key in ready:
             problem = self._unfit_to_fly(self.swarm.vehicles[key])
             if problem is not None:
-                self.pilots.act(key, Action.LAND, now)
-                self.leave(key, problem, now)
+                self._land(key, problem, now)
         passed = [key for key in ready if key not in self.left_out]
         if len(passed) < self.minimum:
             raise StationError(
@@ -184,6 +206,8 @@ class Roster:
         """A vehicle leaves the swarm (refused, its battery low, landed or stopped by the
         operator; the operator's landing is taken back by its takeoff); if
         it flies, as a lost vehicle does: the phase is planned again without it."""
+        if key in self.homing:
+            self.homing.end(key)
         self.left_out[key] = reason
         self._event(VehicleRefused(key, reason))
         if key in self.robot and key not in self.lost:
