@@ -23,6 +23,9 @@ from protocol.mavlink import MAVLinkMessage, dialect
 
 CLI = [sys.executable, "-m", "gcs.cli"]
 TIMEOUT_S = 60.0
+LOW_ALTITUDE_M = 1.0
+"""Tests whose point is not the climb fly this low: our vehicles' take-off takes a third of a
+second, their landing a second."""
 """Generous: starting Python processes on two loaded cores is slow."""
 
 T = TypeVar("T")

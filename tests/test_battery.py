@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import pytest
-from harness import Events, from_system, until
+from harness import LOW_ALTITUDE_M, Events, from_system, until
 
 from gcs.planning.modes import Mode
 from gcs.planning.scenario import Scenario, Step
@@ -106,7 +106,9 @@ def test_a_station_flies_on_without_a_vehicle_whose_battery_ran_low(fleet, hub):
     ]
     vehicles = fleet(configs, hub.port)
     events = Events()
-    config = StationConfig(5, slot_rate=20.0, wait_s=30.0, battery_return=10.0)  # no return
+    config = StationConfig(
+        5, slot_rate=20.0, wait_s=30.0, battery_return=10.0, altitude=LOW_ALTITUDE_M
+    )  # no return: it lands where it is
     station = Station(hub, config, events)
     steps = tuple(Step(shape, Mode.CENTER) for shape in ("line", "circle") * 4)
     outcome: dict = {}
@@ -117,9 +119,10 @@ def test_a_station_flies_on_without_a_vehicle_whose_battery_ran_low(fleet, hub):
     until(lambda: events.of(EventKind.REPLANNED) or None, timeout=60)
     (replanned,) = events.of(EventKind.REPLANNED)[:1]
     assert replanned["left"] == [5] and replanned["vehicles"] == 4
+    until(lambda: not vehicles[4].armed or None)  # it descends
     status = station.operator.call({"command": "status", "vehicles": [1, 5]}, "test")
     first, fifth = status["vehicles"]
-    assert fifth["left_out"] == f"battery {fifth['battery']}%: landed" and fifth["battery"] < 10
+    assert re.fullmatch(r"battery \d%: landed", fifth["left_out"]) and fifth["battery"] < 10
     assert not fifth["armed"] and first["battery"] >= 90
     thread.join(timeout=120)
     assert outcome["r"][-1].report.reached and outcome["r"][-1].vehicles == 4

@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-from harness import Events, until
+from harness import LOW_ALTITUDE_M, Events, until
 
 from gcs.control.client import AsyncControl, Control, ControlError
 from gcs.control.endpoint import MAX_LINE_BYTES, ControlEndpoint
@@ -125,7 +125,8 @@ def flying_station(fleet, hub, n: int, steps, **config) -> tuple[list, Station, 
         hub.port,
     )
     events = Events()
-    station = Station(hub, StationConfig(n, slot_rate=RATE, wait_s=30.0, **config), events)
+    settings = {"slot_rate": RATE, "wait_s": 30.0, "altitude": LOW_ALTITUDE_M} | config
+    station = Station(hub, StationConfig(n, **settings), events)
     outcome: dict = {}
 
     def run() -> None:
@@ -236,7 +237,8 @@ def test_a_landed_vehicle_takes_off_again_and_rejoins_the_formation(fleet, hub):
     assert call({"command": "land", "vehicles": [2]}, "test")["ok"]
     assert call({"command": "kill", "vehicles": [3], "confirm": True}, "test")["ok"]
     until(lambda: events.of(EventKind.REPLANNED) or None)
-    assert not vehicles[1].armed and vehicles[1].goal is None  # down, and nothing to fly to
+    until(lambda: not vehicles[1].armed or None)  # it descends
+    assert vehicles[1].goal is None  # down, and nothing to fly to
     again = call({"command": "takeoff"}, "test")  # all: those flying, and those landed
     assert again["ok"] and answers(again) == dict.fromkeys(["1", "2", "4", "5"], "accepted")
     assert vehicles[1].armed

@@ -8,7 +8,7 @@ import threading
 
 import numpy as np
 import pytest
-from harness import Events
+from harness import LOW_ALTITUDE_M, Events
 
 from gcs.planning import formations
 from gcs.planning.modes import Mode, PhaseKind
@@ -189,8 +189,10 @@ def test_a_late_vehicle_is_admitted_and_the_phase_planned_again_with_it(fleet, h
     everyone = configs(4)
     fleet(everyone[:3], hub.port)
     events = Events()
-    late = threading.Timer(0.5, lambda: fleet(everyone[3:], hub.port))
-    config = StationConfig(4, slot_rate=RATE, wait_s=0.3, admit_after_s=0.5)
+    late = threading.Timer(0.7, lambda: fleet(everyone[3:], hub.port))
+    config = StationConfig(
+        4, slot_rate=RATE, wait_s=0.5, admit_after_s=0.5, altitude=LOW_ALTITUDE_M
+    )
     station = Station(hub, config, events)
     late.start()
     try:
@@ -257,12 +259,18 @@ def test_a_vehicle_low_on_battery_flies_home_and_lands_while_the_rest_plan_again
     fleet, hub, lockstep
 ):
     everyone = configs(5, lockstep=lockstep)
-    tired = BatteryParams(endurance_s=100.0, start=0.28, spread=0.0)
+    tired = BatteryParams(endurance_s=40.0, start=0.28, spread=0.0)  # 25% 1.2 s after arming
     everyone[2] = dataclasses.replace(everyone[2], battery=tired)
     vehicles = fleet(everyone, hub.port)
     events = Scenes()
     config = StationConfig(
-        5, slot_rate=RATE, lockstep=lockstep, lost_after_s=0.5, wait_s=30.0, battery_min=0.0
+        5,
+        slot_rate=RATE,
+        lockstep=lockstep,
+        lost_after_s=0.5,
+        wait_s=30.0,
+        battery_min=0.0,
+        altitude=LOW_ALTITUDE_M,
     )
     station = Station(hub, config, events)
     first, *rest = station.run(circles(5))

@@ -140,6 +140,7 @@ def test_its_report_is_its_exact_state_as_json():
     assert json.loads(json.dumps(vehicle.report())) == {
         "sysid": 3,
         "slot": 0,
+        "altitude": 0.0,
         "position": list(START),
         "armed": False,
         "refused": {},
@@ -243,11 +244,11 @@ def test_requesting_a_message_id_that_is_not_a_number_is_denied_with_statustext(
 
 def test_other_commands_are_unsupported_and_counted_by_name():
     vehicle = make()
-    assert ask(vehicle, dialect.MAV_CMD_NAV_TAKEOFF) == (UNSUPPORTED, [])
+    assert ask(vehicle, dialect.MAV_CMD_NAV_LOITER_UNLIM) == (UNSUPPORTED, [])
     assert ask(vehicle, 1) == (UNSUPPORTED, [])  # in no MAV_CMD enum
     arm(vehicle)
     assert vehicle.report()["commands"] == {
-        "MAV_CMD_NAV_TAKEOFF": 1,
+        "MAV_CMD_NAV_LOITER_UNLIM": 1,
         "1": 1,
         "MAV_CMD_COMPONENT_ARM_DISARM": 1,
     }

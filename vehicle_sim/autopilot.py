@@ -51,6 +51,7 @@ from vehicle_sim.firmware import (
     arming_failures,
 )
 from vehicle_sim.setpoints import SETPOINT_MASKS, setpoint_problem, target_echo
+from vehicle_sim.vertical import IN_AIR, LANDING, ON_GROUND, TAKING_OFF, toward
 
 MAX_SPEED = 12.0
 """m/s: PX4's MPC_XY_VEL_MAX default, the fastest it flies to a position setpoint."""
@@ -60,10 +61,6 @@ CONTROL_RATE_HZ = 20.0
 """How often it moves (its position controller's rate; the path is the same at any rate)."""
 GLOBAL_FRAMES = (dialect.MAV_FRAME_GLOBAL_INT, dialect.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 """The frames of SET_POSITION_TARGET_GLOBAL_INT both fly: altitude above sea level or home."""
-ON_GROUND = dialect.MAV_LANDED_STATE_ON_GROUND
-TAKING_OFF = dialect.MAV_LANDED_STATE_TAKEOFF
-IN_AIR = dialect.MAV_LANDED_STATE_IN_AIR
-LANDING = dialect.MAV_LANDED_STATE_LANDING
 STREAMABLE_IDS = (
     dialect.MAVLINK_MSG_ID_SYS_STATUS,
     dialect.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -145,11 +142,6 @@ def local_target(
     if msg.coordinate_frame in OFFSET_FRAMES:
         return position + offset, altitude - msg.z
     return offset, -msg.z
-
-
-def toward(value: float, target: float, step: float) -> float:
-    """value moved toward target by at most step."""
-    return target if abs(target - value) <= step else value + math.copysign(step, target - value)
 
 
 @dataclass

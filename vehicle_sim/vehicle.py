@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocol.errors import InputError
 from protocol.mavlink import (
     DEFAULT_SLOT_RATE,
     MAX_SLOT_RATE,
@@ -39,23 +40,41 @@ from vehicle_sim.follower_rule import Neighbours, forgotten, holds, too_stale
 from vehicle_sim.params import RuleParams
 from vehicle_sim.setpoints import setpoint_problem, target_echo
 from vehicle_sim.slot_decisions import decide_together
+from vehicle_sim.vertical import (
+    CLIMB_RATE,
+    DESCENT_RATE,
+    IN_AIR,
+    LANDING,
+    ON_GROUND,
+    TAKING_OFF,
+    Vertical,
+    flown,
+    landing,
+    taken_off,
+)
 
 
 @dataclass(frozen=True)
 class VehicleConfig(CommonConfig):
     """As CommonConfig (its swarm-wide id, `vehicle_id`, is the rule's and the noise's id);
     lockstep: decide a slot only on FORMATION_TICK, else every 1/slot_rate seconds; failsafe:
-    when to hold and land without a ground station or setpoints."""
+    when to hold and land without a ground station or setpoints; climb_rate, descent_rate: m/s
+    of a take-off and a landing (`vehicle_sim.vertical`)."""
 
     seed: int = 0
     rule: RuleParams = field(default_factory=RuleParams)
     lockstep: bool = False
     slot_rate: float = DEFAULT_SLOT_RATE
     failsafe: FailsafeTimes = field(default_factory=FailsafeTimes)
+    climb_rate: float = CLIMB_RATE
+    descent_rate: float = DESCENT_RATE
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_rate("slot rate", self.slot_rate)
+        for name, rate in (("climb rate", self.climb_rate), ("descent rate", self.descent_rate)):
+            if not (math.isfinite(rate) and rate > 0):
+                raise InputError(f"{name} must be > 0 m/s, got {rate}")
 
 
 @dataclass(frozen=True)
@@ -124,6 +143,9 @@ class Vehicle(CommonVehicle):
         """Held at its fence: its last move would have left it (none made since)."""
         self._fence_news: tuple[float, float] | None = None
         """Where it came to hold at its fence, until that is told."""
+        self.vertical = Vertical()
+        """Its take-off, altitude and landing; flown up to `_vertical_s`."""
+        self._vertical_s = now
         self._handlers |= {
             "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
             "FORMATION_FOLLOW": self._on_follow,
@@ -135,6 +157,7 @@ class Vehicle(CommonVehicle):
             dialect.MAV_CMD_DO_SET_MODE: self._set_mode,
             dialect.MAV_CMD_DO_PAUSE_CONTINUE: self._pause_continue,
             dialect.MAV_CMD_NAV_LAND: self._land,
+            dialect.MAV_CMD_NAV_TAKEOFF: self._take_off,
         }
         self._requestable[dialect.MAVLINK_MSG_ID_FORMATION_STATE] = lambda t: self.last_state
 
@@ -270,6 +293,7 @@ class Vehicle(CommonVehicle):
         if not arm:
             self.failsafe.disarmed()
             self.paused = False
+            self._set_vertical(Vertical())  # its motors stopped: on the ground at once
         return super()._arm(arm, now)
 
     def _pause_continue(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
@@ -280,9 +304,57 @@ class Vehicle(CommonVehicle):
         return ACCEPTED, []
 
     def _land(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
-        """NAV_LAND: it lands where it is. It flies on the plane, so it is down at once: it
-        disarms and says so."""
+        """NAV_LAND: it lands where it is, descending from its altitude; one on the plane is
+        down at once: it disarms and says so."""
+        if self._airborne:
+            return ACCEPTED, self._come_down(now, statustext("landing", dialect.MAV_SEVERITY_INFO))
         return ACCEPTED, [statustext("landed", dialect.MAV_SEVERITY_INFO), *self._touch_down(now)]
+
+    def _take_off(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
+        """NAV_TAKEOFF: armed, up to param7 metres above home (in the air: to that altitude);
+        answered with its landed state."""
+        failed = dialect.MAV_RESULT_FAILED
+        altitude, ceiling = msg.param7, self.config.fence.max_altitude
+        if not self.armed:
+            return self._deny("take-off: not armed", failed)
+        if self.vertical.flight == LANDING:
+            return self._deny("take-off: landing", failed)
+        if not (math.isfinite(altitude) and altitude > 0):
+            return self._deny(f"take-off altitude {altitude:g}")
+        if ceiling is not None and altitude > ceiling:
+            return self._deny(f"take-off {altitude:g} m: over ceiling {ceiling:g} m")
+        self.vertical = taken_off(self.vertical, altitude)
+        return ACCEPTED, [self.extended_state()]
+
+    @property
+    def _airborne(self) -> bool:
+        return self.armed and self.vertical.altitude > 0
+
+    def _come_down(self, now: float, said: MAVLinkMessage) -> Reply:
+        """Land where it is: what says so, then in the air the descent begun (`_fly_vertically`
+        touches down), on the plane the touch-down."""
+        if not self._airborne:
+            return [said, *self._touch_down(now)]
+        if self.vertical.flight != LANDING:
+            self.vertical = landing(self.vertical)
+        return [said, self.extended_state()]
+
+    def _fly_vertically(self, now: float) -> Reply:
+        """Its take-off or landing since the last turn: a take-off done is told by
+        EXTENDED_SYS_STATE, a landing done by its touch-down."""
+        seconds, self._vertical_s = now - self._vertical_s, now
+        before = self.vertical
+        config = self.config
+        self._set_vertical(flown(before, seconds, config.climb_rate, config.descent_rate))
+        if before.flight == TAKING_OFF and self.vertical.flight == IN_AIR:
+            return [self.extended_state()]
+        if before.flight == LANDING and self.vertical.flight == ON_GROUND:
+            return [statustext("landed", dialect.MAV_SEVERITY_INFO), *self._touch_down(now)]
+        return []
+
+    def _set_vertical(self, vertical: Vertical) -> None:
+        self.vertical = vertical
+        self.altitude, self.vertical_speed = vertical.altitude, vertical.speed
 
     def _touch_down(self, now: float) -> Reply:
         """Down: disarmed (no hold, no pause, no goal left: armed again, it waits for an order),
@@ -302,21 +374,19 @@ class Vehicle(CommonVehicle):
     # -- the failsafe -------------------------------------------------------------------------
 
     def watchdog(self, now: float) -> Reply:
-        """The failsafe's timeouts, to be checked every turn of the loop: what to broadcast
-        on holding, or on landing (STATUSTEXT, then `_touch_down`), and on coming to hold at its
-        fence."""
+        """Its take-off or landing, then the failsafe's timeouts, to be checked every turn of the
+        loop: what to broadcast on holding, or on landing (STATUSTEXT, then the landing:
+        `_come_down`), on a low battery, and on coming to hold at its fence."""
+        told = self._fly_vertically(now) + self._fence_told()
         transition = self.failsafe.check(now) if self.armed else None
-        told = self._fence_told()
-        if self.armed and self.battery.low:
-            said = statustext(
-                f"battery {self.battery.percent}%: landing", dialect.MAV_SEVERITY_WARNING
-            )
-            return [*told, said, *self._touch_down(now)]
+        if self.armed and self.battery.low and self.vertical.flight != LANDING:
+            text = f"battery {self.battery.percent}%: landing"
+            return told + self._come_down(now, statustext(text, dialect.MAV_SEVERITY_WARNING))
         if transition is None:
             return told
         if not transition.land:
             return told + _told(transition)
-        return told + _told(transition) + self._touch_down(now)
+        return told + self._come_down(now, _told(transition)[0])
 
     def _fence_told(self) -> Reply:
         """A STATUSTEXT once it came to hold at its fence."""
@@ -347,7 +417,7 @@ class Vehicle(CommonVehicle):
             return SlotInputs(flags | StateFlag.FAILSAFE)
         if self.paused:
             return SlotInputs(flags | StateFlag.PAUSED)
-        if goal is None or not self.armed:
+        if goal is None or not self.armed or self.vertical.moving_vertically:
             return SlotInputs(flags)
         return SlotInputs(flags, goal, self._neighbours(now), self._held)
 
@@ -437,6 +507,12 @@ class Vehicle(CommonVehicle):
             return dialect.MAV_STATE_CRITICAL
         return super()._system_status()
 
+    def landed_state(self) -> int:
+        """Taking off or landing as it is; else in the air while armed (on the plane too)."""
+        if self.armed and self.vertical.moving_vertically:
+            return self.vertical.flight
+        return super().landed_state()
+
     def announce(self, now: float) -> Reply:
         return super().announce(now) + [self.last_state]
 
@@ -445,8 +521,8 @@ class Vehicle(CommonVehicle):
         return [self.decide(now)]
 
     def report(self) -> dict:
-        """The final state, exact: float64 position, next slot, refusals by reason."""
-        return super().report() | {"slot": self.slot}
+        """The final state, exact: float64 position, altitude, next slot, refusals by reason."""
+        return super().report() | {"slot": self.slot, "altitude": self.altitude}
 
 
 def _told(transition: Transition | None) -> Reply:

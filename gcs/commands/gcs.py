@@ -22,7 +22,7 @@ from gcs.options import (
     area_of,
     station_sim,
 )
-from gcs.planning.altitude import FLIGHT_ALTITUDE_M, flight_altitude
+from gcs.planning.altitude import FLIGHT_ALTITUDE_M, Layers
 from gcs.planning.scenario import Scenario, Step, paper_scenario, scenario_named
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.station import Station, StationConfig, StationError
@@ -93,8 +93,23 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=FLIGHT_ALTITUDE_M,
         metavar="M",
-        help="stock autopilots take off to this height above their homes and fly there "
-        f"(default {FLIGHT_ALTITUDE_M:g})",
+        help="the vehicles take off to this height above their homes and fly the formation "
+        f"there (default {FLIGHT_ALTITUDE_M:g})",
+    )
+    parser.add_argument(
+        "--altitude-step",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="layers this far apart: vehicle k flies at --altitude + (k mod --altitude-layers) "
+        "x M, for swarms whose ways cross (default 0: one layer)",
+    )
+    parser.add_argument(
+        "--altitude-layers",
+        type=int,
+        default=2,
+        metavar="L",
+        help="how many layers --altitude-step makes (default 2)",
     )
     parser.add_argument(
         "--ready-timeout",
@@ -145,7 +160,7 @@ def station_config(
         raise InputError(f"--lost-after must be > 0, got {args.lost_after}")
     if not (math.isfinite(args.admit_after) and args.admit_after >= 0):
         raise InputError(f"--admit-after must be >= 0, got {args.admit_after}")
-    flight_altitude(args.altitude)
+    layers = altitude_layers(args, swarm)
     if not (math.isfinite(args.battery_min) and 0 <= args.battery_min <= 100):
         raise InputError(f"--battery-min must be in [0, 100], got {args.battery_min}")
     land = battery_land(args)
@@ -173,7 +188,9 @@ def station_config(
         admit_after_s=args.admit_after,
         seed=swarm.seed,
         origin=swarm.origin,
-        altitude=args.altitude,
+        altitude=layers.altitude,
+        altitude_step=layers.step,
+        altitude_layers=layers.count,
         ready_timeout_s=args.ready_timeout,
         groups=dict(args.group),
         wait_for_operator=args.wait_for_operator,
@@ -182,6 +199,20 @@ def station_config(
         battery_return=args.battery_return,
         battery_min=args.battery_min,
     )
+
+
+def altitude_layers(args: argparse.Namespace, swarm: SwarmOptions) -> Layers:
+    """The vehicles' flight altitudes the altitude options describe, under the fence's ceiling
+    (InputError)."""
+    layers = Layers(
+        args.altitude, args.altitude_step, args.altitude_layers if args.altitude_step else 1
+    )
+    ceiling = None if swarm.fence is None else swarm.fence.max_altitude
+    if ceiling is not None and layers.top > ceiling:
+        raise InputError(
+            f"the flight altitude {layers.top:g} m is above the fence's ceiling {ceiling:g} m"
+        )
+    return layers
 
 
 def vehicle_count(vehicles: int | None, default: int) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from gcs.evaluation.report import SimParams
-from gcs.planning.altitude import FLIGHT_ALTITUDE_M
+from gcs.planning.altitude import FLIGHT_ALTITUDE_M, Layers
 from gcs.station.membership import ADMIT_AFTER_S, LossPolicy
 from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
@@ -30,9 +30,10 @@ class StationConfig:
     admit_after_s: steady time before a vehicle that joins or comes back is admitted; origin:
     the geodetic point of the local plane it plans in (GLOBAL_POSITION_INT is converted around
     it); seed: the run's, for the sensing noise of the vehicles whose rule it hosts; altitude:
-    the stock autopilots' flight altitude above their homes; ready_timeout_s: a stock autopilot
-    not flying at it this long after it was found is left out, and one not landed this long
-    after the end of the run is given up; groups: vehicle ids by name, for the operator's
+    the vehicles' flight altitude above their homes (the lowest of `altitude_layers` layers
+    `altitude_step` apart: `layers`); ready_timeout_s: a stock autopilot not flying at it this
+    long after it was found is left out, and one not landed this long after the end of the run
+    is given up; groups: vehicle ids by name, for the operator's
     commands; wait_for_operator: fly nothing until the operator's `start`; fence: the plan must
     stay inside it (None: no fence of the station's; the vehicles keep their arena);
     battery_land: a member whose battery reports less (per cent) is landed and left out;
@@ -52,6 +53,8 @@ class StationConfig:
     origin: Origin = DEFAULT_ORIGIN
     seed: int = 0
     altitude: float = FLIGHT_ALTITUDE_M
+    altitude_step: float = 0.0
+    altitude_layers: int = 1
     ready_timeout_s: float = READY_TIMEOUT_S
     groups: dict[str, tuple[int, ...]] = field(default_factory=dict)
     wait_for_operator: bool = False
@@ -59,6 +62,12 @@ class StationConfig:
     battery_land: float = LAND_BELOW * 100
     battery_return: float = BATTERY_RETURN
     battery_min: float = BATTERY_MIN
+
+    @property
+    def layers(self) -> Layers:
+        """Each vehicle's flight altitude: `altitude`, in `altitude_layers` layers
+        `altitude_step` apart."""
+        return Layers(self.altitude, self.altitude_step, self.altitude_layers)
 
     @property
     def order_period_s(self) -> float:

@@ -99,7 +99,7 @@ class Station:
             config.lockstep,
             config.slot_rate,
             self.networks,
-            config.altitude,
+            config.layers,
             config.ready_timeout_s,
             config.origin,
         )

@@ -244,7 +244,7 @@ class Operator:
             return
         if taking_off:
             self.roster.take_back(key)
-            altitude = pending.request.altitude or self.roster.config.altitude
+            altitude = pending.request.altitude or self.roster.config.layers.of(key)
             awaited = self.pilots.take_off(key, altitude, now)
         else:
             awaited = self.pilots.act(key, action, now)

@@ -83,6 +83,8 @@ class Tracked:
     local: tuple[float, float] | None = None
     geodetic: tuple[float, float] | None = None
     altitude: float | None = None
+    landed_state: int | None = None
+    """Its latest EXTENDED_SYS_STATE's MAV_LANDED_STATE."""
     battery: int | None = None
     warning: str | None = None
     """Its latest STATUSTEXT of severity WARNING or worse (why it refuses, as it says it)."""
@@ -199,6 +201,7 @@ class Swarm:
             vehicle.before_loss = vehicle.state or vehicle.before_loss
             vehicle.state = vehicle.target = vehicle.seq = None
             vehicle.local = vehicle.geodetic = vehicle.altitude = vehicle.kind = None
+            vehicle.landed_state = None
             news = Heard.FOUND
         self._count_sequence(vehicle, msg.get_seq())
         vehicle.heard_s = now
@@ -213,6 +216,8 @@ class Swarm:
             vehicle.geodetic = self._geodetic(msg) or vehicle.geodetic
             if vehicle.geodetic is not None:
                 vehicle.altitude = msg.relative_alt / MM
+        elif kind == "EXTENDED_SYS_STATE":
+            vehicle.landed_state = msg.landed_state
         elif kind in ("SYS_STATUS", "BATTERY_STATUS"):
             if 0 <= msg.battery_remaining <= 100:  # -1: not measured
                 vehicle.battery = msg.battery_remaining

@@ -129,7 +129,7 @@ class Hosted(Pilot):
         encoder = dialect.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=VEHICLE_COMPID)
         if self._signing_key is not None:
             sign_outgoing(encoder, self._signing_key, vehicle.network, time.time())
-        handshake = self._handshake(briefing.altitude, now)
+        handshake = self._handshake(briefing.layers.of(vehicle.id), now)
         hosted = Model(vehicle, model, handshake, encoder, model.position.copy())
         self.vehicles[vehicle.id] = hosted
         for request in stream_requests(vehicle.sysid):  # again: a PX4 had no need to be asked

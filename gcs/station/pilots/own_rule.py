@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from gcs.control.requests import Action
 from gcs.station.messages import acknowledged
+from gcs.station.pilots.handshake import takeoff_command
 from gcs.station.pilots.pilot import ANSWER_TIMEOUT_S, Briefing, Pilot, Taken
 from gcs.station.swarm import OWN_RULE, Tracked
 from protocol.mavlink import MAVLinkMessage, VehicleId, dialect, network_of
@@ -47,27 +48,40 @@ class OwnRule(Pilot):
         self._commanded: dict[VehicleId, Asked] = {}
         self._grounded: set[VehicleId] = set()
         """Told to land or stop: not armed again (until taken off, or lost and found anew)."""
+        self._taking_off: set[VehicleId] = set()
+        """Its take-off accepted: ready once it says it is in the air."""
+        self._planar: set[VehicleId] = set()
+        """It takes no take-off (NAV_TAKEOFF unsupported): it flies on the plane once armed."""
 
     def ask(self, vehicle: Tracked, now: float) -> None:
-        """Arm it, and ask for a state if it sent none, every REQUEST_PERIOD_S until it answers.
-        A heartbeat naming an autopilot the station may host and no state yet: not armed, until
-        its kind is known (its pilot arms it and checks the COMMAND_ACK), and asked for the
-        telemetry a stock autopilot streams only when asked, until it reports a position."""
-        answered = vehicle.armed and vehicle.state is not None
-        if answered or vehicle.id in self._grounded:
+        """Arm it and take it off to its layer's altitude, and ask for a state if it sent none,
+        every REQUEST_PERIOD_S until it is ready. A heartbeat naming an autopilot the station may
+        host and no state yet: not armed, until its kind is known (its pilot arms it and checks
+        the COMMAND_ACK), and asked for the telemetry a stock autopilot streams only when asked,
+        until it reports a position."""
+        if self.ready(vehicle) or vehicle.id in self._grounded:
             return
         if now - self._asked.get(vehicle.id, -math.inf) < REQUEST_PERIOD_S:
             return
         self._asked[vehicle.id] = now
         maybe_hosted = vehicle.autopilot in self._hosted_autopilots and vehicle.kind != OWN_RULE
-        if not vehicle.armed and not maybe_hosted:
-            self._command(vehicle, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if not maybe_hosted:
+            if not vehicle.armed:
+                self._taking_off.discard(vehicle.id)
+                self._command(vehicle, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if vehicle.id not in self._taking_off | self._planar:
+                self.networks.send(self._take_off_command(vehicle), vehicle.id)
         if maybe_hosted and vehicle.reported is None:
             for request in stream_requests(vehicle.sysid):
                 self.networks.send(request, vehicle.id)
         if vehicle.state is None:
             state_id = dialect.MAVLINK_MSG_ID_FORMATION_STATE
             self._command(vehicle, dialect.MAV_CMD_REQUEST_MESSAGE, float(state_id))
+
+    def _take_off_command(self, vehicle: Tracked, altitude: float | None = None) -> MAVLinkMessage:
+        """NAV_TAKEOFF to altitude (default: its layer's), sent after its arming."""
+        altitude = self.briefing.layers.of(vehicle.id) if altitude is None else altitude
+        return takeoff_command(altitude).message(vehicle.sysid)
 
     def _command(self, vehicle: Tracked, command: int, param1: float) -> None:
         self.networks.send(command_long(vehicle.sysid, command, param1), vehicle.id)
@@ -76,6 +90,8 @@ class OwnRule(Pilot):
         """Nothing to forget but what it was told: it was never adopted."""
         self._commanded.pop(key, None)
         self._grounded.discard(key)
+        self._taking_off.discard(key)
+        self._planar.discard(key)
 
     def act(self, vehicle: Tracked, action: Action, now: float) -> int:
         """DO_PAUSE_CONTINUE (hold, resume), NAV_LAND or a forced disarm (kill)."""
@@ -85,10 +101,11 @@ class OwnRule(Pilot):
         return self._tell(vehicle, command_long(vehicle.sysid, number, *params), now)
 
     def take_off(self, vehicle: Tracked, altitude: float, now: float) -> int:
-        """Armed again (it flies on the plane: the altitude is not its yet)."""
+        """Armed again and taken off to altitude; answered by the take-off's COMMAND_ACK."""
         self._grounded.discard(vehicle.id)
-        arm = command_long(vehicle.sysid, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        return self._tell(vehicle, arm, now)
+        self._taking_off.discard(vehicle.id)
+        self._command(vehicle, dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        return self._tell(vehicle, self._take_off_command(vehicle, altitude), now)
 
     def _tell(self, vehicle: Tracked, message: MAVLinkMessage, now: float) -> int:
         """Send an operator's command, again until it is answered (`service`)."""
@@ -102,9 +119,23 @@ class OwnRule(Pilot):
     def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
         """A COMMAND_ACK answers the operator's command (its result is the operator's to tell);
         the rest is the swarm's bookkeeping (its state, arming, setpoint echoes)."""
+        if msg.get_type() != "COMMAND_ACK":
+            return
         asked = self._commanded.get(vehicle.id)
-        if msg.get_type() == "COMMAND_ACK" and asked and msg.command == asked.message.command:
+        if asked and msg.command == asked.message.command:
             del self._commanded[vehicle.id]
+        if msg.command == dialect.MAV_CMD_NAV_TAKEOFF:
+            self._took_off(vehicle, msg.result)
+
+    def _took_off(self, vehicle: Tracked, result: int) -> None:
+        """Its take-off's answer: accepted, it is ready once its next landed state says it is in
+        the air (the one before was from before the take-off); unsupported, it flies on the
+        plane."""
+        if result == dialect.MAV_RESULT_ACCEPTED:
+            self._taking_off.add(vehicle.id)
+            vehicle.landed_state = None
+        elif result == dialect.MAV_RESULT_UNSUPPORTED:
+            self._planar.add(vehicle.id)
 
     def service(self, now: float) -> list[Taken]:
         """The operator's commands not answered yet, again every REQUEST_PERIOD_S."""
@@ -117,7 +148,15 @@ class OwnRule(Pilot):
         return []
 
     def ready(self, vehicle: Tracked) -> bool:
-        return vehicle.armed and vehicle.state is not None
+        """Armed, with a state, and in the air after its take-off (or on the plane)."""
+        if not (vehicle.armed and vehicle.state is not None):
+            return False
+        if vehicle.id in self._planar:
+            return True
+        return (
+            vehicle.id in self._taking_off
+            and vehicle.landed_state == dialect.MAV_LANDED_STATE_IN_AIR
+        )
 
     def acknowledged(self, vehicle: Tracked, order: MAVLinkMessage) -> bool:
         return acknowledged(vehicle, order)

@@ -9,7 +9,7 @@ from typing import ClassVar
 
 from gcs.control.requests import Action
 from gcs.evaluation.report import SimParams
-from gcs.planning.altitude import FLIGHT_ALTITUDE_M
+from gcs.planning.altitude import Layers
 from gcs.station.pilots.handshake import READY_TIMEOUT_S
 from gcs.station.swarm import Tracked, VehicleKind
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
@@ -27,15 +27,16 @@ station to take as if that vehicle had sent it."""
 @dataclass(frozen=True)
 class Briefing:
     """What every pilot of a station is given: the run's rule and seed, its clock (lockstep or
-    real time at slot_rate), the station's links, and how a stock autopilot flies: at altitude
-    metres above its home, ready within ready_s of being found, positions around origin."""
+    real time at slot_rate), the station's links, and how its vehicles fly: at their layers'
+    altitudes above their homes, a stock autopilot ready within ready_s of being found,
+    positions around origin."""
 
     sim: SimParams
     seed: int
     lockstep: bool
     slot_rate: float
     networks: Networks
-    altitude: float = FLIGHT_ALTITUDE_M
+    layers: Layers = Layers()
     ready_s: float = READY_TIMEOUT_S
     origin: Origin = DEFAULT_ORIGIN
 
