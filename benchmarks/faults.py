@@ -9,9 +9,17 @@ silent (its thread stops) and leaves the sky. Rows, each for N = 15 and 50 at th
 density: no fault (the baseline: a circle in center mode, and a square in leader mode for the
 leader row), 10/20/30% loss with 50-150 ms jitter (`--impair` on the GCS, whose link every
 datagram crosses), one and three vehicles killed mid-phase, the leader killed, a vehicle joining
-mid-phase, and the GCS killed (then: time until every vehicle holds, until every one has
-landed). Detect: from the kill to the GCS's vehicle_lost; re-plan: from vehicle_lost (or
-vehicle_admitted) to the new plan. Slots are compared with the same run without the fault. The
+mid-phase, the GCS killed (then: time until every vehicle holds, until every one has landed), a
+vehicle's battery dropped below --battery-return mid-phase (then: until it is home, landed), and
+a plan that leaves the station's fence (refused before the first phase: detect is from the
+vehicles all in the air to the refusal, and every vehicle must land where it took off), and a
+breach held: the vehicles' own fence (not the station's, which has none) cuts across a line
+flown in leader mode, so the followers whose goals lie beyond it fly to it and hold there
+(detect: from the phase's start to the first one held; how many held, and how far outside the
+fence any true position ever was, over BREACH_WATCH_S). Detect:
+from the kill (or the battery's drop) to the GCS's vehicle_lost (vehicle_refused); re-plan: from
+vehicle_lost (or vehicle_admitted, vehicle_refused) to the new plan. Separation counts the
+vehicles in the air (armed). Slots are compared with the same run without the fault. The
 last row is the batch simulator with 30% of the exchanged states lost (benchmarks/state_loss.py).
 
 Each real-time row is one run (seed 0), so its slots carry the noise of one run. The whole
@@ -26,10 +34,11 @@ import json
 import math
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -42,8 +51,10 @@ from gcs.output.tables import format_table
 from protocol.link import Link
 from vehicle_sim import paper
 from vehicle_sim.failsafe import FailsafeTimes
+from vehicle_sim.fence import Fence
 from vehicle_sim.process import open_link, serve
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
+from vehicle_sim.vertical import IN_AIR, LANDING
 
 FULL = {
     "vehicles": [15, 50],
@@ -69,7 +80,12 @@ TELEMETRY_RATE = 2.0
 """LOCAL_POSITION_NED per second per vehicle: the GCS plans from FORMATION_STATE; telemetry is
 for displays, kept low so that 50 vehicles in one process leave the cores to the swarm."""
 HEADERS = ["fault", "n", "reached", "collisions", "min sep (m)", "detect (s)", "re-plan (s)",
-           "all hold (s)", "all landed (s)", "slots", "slots vs none", "wall (s)"]  # fmt: skip
+           "all hold (s)", "all landed (s)", "home (s)", "slots", "slots vs none",
+           "wall (s)"]  # fmt: skip
+BREACH_WATCH_S = 20.0
+"""How long the breach row watches the vehicles at their fence before it stops the GCS."""
+RETURN_BELOW = 0.249
+"""The charge a battery fault leaves: under the GCS's --battery-return (25%)."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +100,9 @@ class Fault:
     kill: int = 0
     join: bool = False
     gcs_dies: bool = False
+    battery: bool = False
+    fenced: bool = False
+    breach: bool = False
 
     @property
     def baseline(self) -> str:
@@ -100,6 +119,9 @@ FAULTS = (
     Fault("leader killed", "square", "leader", kill=-1),
     Fault("1 joining", join=True),
     Fault("GCS killed", gcs_dies=True),
+    Fault("battery low", battery=True),
+    Fault("plan leaves fence", "line", fenced=True),
+    Fault("breach held", "line", "leader", breach=True),
 )  # fmt: skip
 
 
@@ -168,8 +190,12 @@ class Fleet:
         self.links.append(link)
         self.threads.append(thread)
 
-    def positions(self) -> np.ndarray:
-        return np.array([self.vehicles[s].position for s in sorted(self.flying)])
+    def in_the_air(self) -> list[int]:
+        """The vehicles whose threads run and that are armed, by system id."""
+        return [s for s in sorted(self.flying) if self.vehicles[s].armed]
+
+    def positions(self, sysids: list[int]) -> np.ndarray:
+        return np.array([self.vehicles[s].position for s in sysids])
 
     def stop(self) -> None:
         self.flying.clear()
@@ -192,9 +218,9 @@ class Separation:
 
     def _sample(self) -> None:
         while self._running:
-            sysids = sorted(self.fleet.flying)
+            sysids = self.fleet.in_the_air()
             if len(sysids) > 1:
-                points = self.fleet.positions()
+                points = self.fleet.positions(sysids)
                 gaps = np.linalg.norm(points[:, None] - points[None, :], axis=2)
                 gaps[np.diag_indices(len(points))] = np.inf
                 self.smallest = min(self.smallest, float(gaps.min()))
@@ -208,9 +234,13 @@ class Separation:
         self._thread.join()
 
 
-def configs(n: int, seed: int, args: argparse.Namespace) -> list[VehicleConfig]:
+def configs(
+    n: int, seed: int, args: argparse.Namespace, fence: Fence | None = None
+) -> list[VehicleConfig]:
+    """The vehicles at their seeded starts (their fence the arena, or `fence`)."""
     start = paper.random_start(n, seed, paper.start_side_for(n))
     times = FailsafeTimes(*args.failsafe)
+    fenced = {} if fence is None else {"fence": fence}
     return [
         VehicleConfig(
             k + 1,
@@ -219,9 +249,18 @@ def configs(n: int, seed: int, args: argparse.Namespace) -> list[VehicleConfig]:
             slot_rate=args.slot_rate,
             telemetry_rate=TELEMETRY_RATE,
             failsafe=times,
+            **fenced,
         )  # fmt: skip
         for k in range(n)
     ]
+
+
+def start_box(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The corners of the box around the vehicles' starts, a ring wider: at 15 vehicles and
+    more the paper's line is longer than the starts are wide, so its slots leave it."""
+    start = paper.random_start(n, seed, paper.start_side_for(n))
+    margin = SimParams().rule.ring_width
+    return start.min(axis=0) - margin, start.max(axis=0) + margin
 
 
 def gcs_arguments(fault: Fault, n: int, args: argparse.Namespace) -> list[str]:
@@ -236,6 +275,8 @@ def gcs_arguments(fault: Fault, n: int, args: argparse.Namespace) -> list[str]:
     ]
     if fault.join:
         options.append("--wait=2")
+    if fault.fenced:
+        options.append(f"--fence={args.fence_file}")
     return options
 
 
@@ -244,13 +285,19 @@ def fly(fault: Fault, n: int, seed: int, args: argparse.Namespace) -> dict:
     began = time.time()
     gcs = GcsProcess(gcs_arguments(fault, n, args))
     port = gcs.wait_for(lambda: gcs.port)
-    everyone = configs(n, seed, args)
+    box = start_box(n, seed)
+    breach = Fence.rectangle(*(tuple(map(float, corner)) for corner in box))
+    everyone = configs(n, seed, args, breach if fault.breach else None)
     fleet = Fleet()
     for config in everyone[:-1] if fault.join else everyone:
         fleet.start(config, port)
     separation = Separation(fleet, SimParams().collision_distance)
     row = {"fault": fault.name, "n": n}
     try:
+        if fault.fenced:
+            return row | refused(gcs, fleet, everyone, separation, began)
+        if fault.breach:
+            return row | held(gcs, fleet, box, separation, began)
         started = gcs.wait_for(lambda: gcs.event("phase_started"))
         time.sleep(args.fault_after)
         struck = time.time()
@@ -271,8 +318,65 @@ def fly(fault: Fault, n: int, seed: int, args: argparse.Namespace) -> dict:
     return row
 
 
+def refused(gcs: GcsProcess, fleet: Fleet, everyone, separation: Separation, began: float) -> dict:
+    """A plan that leaves the fence: from every vehicle in the air to the refusal (when the GCS
+    began to land them: its landed event's time less its after_s), the landing, and whether
+    every one landed where it took off (within a ring)."""
+    up: dict[int, float] = {}
+    """When each vehicle was first seen done with its climb (in the air, or landing since)."""
+    while gcs.process.poll() is None:
+        for sysid, vehicle in fleet.vehicles.items():
+            if vehicle.vertical.flight in (IN_AIR, LANDING):
+                up.setdefault(sysid, time.time())
+        time.sleep(0.005)
+    landed = gcs.wait_for(lambda: gcs.event("landed"))
+    refusal = landed["time_s"] - landed["after_s"]
+    ready = max(up.values()) if len(up) == len(fleet.vehicles) else math.nan
+    ring = SimParams().rule.ring_width
+    home = all(math.dist(fleet.vehicles[c.sysid].position, c.start) <= ring for c in everyone)
+    down = not any(v.armed for v in fleet.vehicles.values())
+    separation.stop()
+    return {
+        "reached": f"refused (exit {gcs.process.returncode}), landed at home: {down and home}",
+        "collisions": len(separation.collided),
+        "min_separation": separation.smallest,
+        "detect_s": refusal - ready,
+        "all_landed_s": landed["after_s"],
+        "wall_s": time.time() - began,
+    }
+
+
+def held(gcs: GcsProcess, fleet: Fleet, box, separation: Separation, began: float) -> dict:
+    """Vehicles whose goals lie beyond their own fence: from the phase's start to the first one
+    held at it, how many were held, how far outside any true position was (BREACH_WATCH_S)."""
+    started = gcs.wait_for(lambda: gcs.event("phase_started"))["time_s"]
+    first = until(lambda: any(v.at_fence for v in fleet.vehicles.values()))
+    low, high = box
+    held, outside = set(), 0.0
+    watch_until = time.monotonic() + BREACH_WATCH_S
+    while time.monotonic() < watch_until:
+        for sysid, vehicle in fleet.vehicles.items():
+            if vehicle.at_fence:
+                held.add(sysid)
+            beyond = np.maximum(np.maximum(low - vehicle.position, vehicle.position - high), 0.0)
+            outside = max(outside, float(np.hypot(*beyond)))
+        time.sleep(SAMPLE_S)
+    gcs.kill()
+    separation.stop()
+    return {
+        "reached": f"held at the fence: {len(held)} of {len(fleet.vehicles)}, "
+        f"{outside:.2f} m outside at most",
+        "collisions": len(separation.collided),
+        "min_separation": separation.smallest,
+        "detect_s": first - started,
+        "wall_s": time.time() - began,
+    }
+
+
 def strike(fault, gcs: GcsProcess, fleet: Fleet, everyone, port: int, struck: float) -> dict:
     """Inject the fault at `struck`; the times it took the system to respond."""
+    if fault.battery:
+        return battery_low(gcs, fleet, struck)
     if fault.gcs_dies:
         gcs.kill()
         return {
@@ -297,6 +401,24 @@ def strike(fault, gcs: GcsProcess, fleet: Fleet, everyone, port: int, struck: fl
     return {"detect_s": noticed - struck, "replan_s": replanned - noticed}
 
 
+def battery_low(gcs: GcsProcess, fleet: Fleet, struck: float) -> dict:
+    """The middle vehicle's battery under the return charge at `struck`: it leaves, the others
+    plan again, it flies home and lands."""
+    sysid = sorted(fleet.flying)[len(fleet.flying) // 2]
+    vehicle = fleet.vehicles[sysid]
+    vehicle.battery = replace(vehicle.battery, charge=RETURN_BELOW)
+    left = gcs.wait_for(lambda: gcs.event("vehicle_refused", struck))["time_s"]
+    replanned = gcs.wait_for(lambda: gcs.event("plan_computed", left))["time_s"]
+    home = gcs.wait_for(lambda: gcs.event("vehicle_home", left))["time_s"]
+    landed = until(lambda: not vehicle.armed)
+    return {
+        "detect_s": left - struck,
+        "replan_s": replanned - left,
+        "home_s": home - struck,
+        "all_landed_s": landed - struck,
+    }
+
+
 def until(done: Callable[[], bool], timeout: float = 120.0) -> float:
     """The time (time.time()) when done() first holds, polled every 20 ms."""
     deadline = time.monotonic() + timeout
@@ -308,7 +430,7 @@ def until(done: Callable[[], bool], timeout: float = 120.0) -> float:
 
 
 def table_rows(rows: list[dict]) -> list[list]:
-    baseline = {(r["fault"], r["n"]): r["slots"] for r in rows}
+    baseline = {(r["fault"], r["n"]): r.get("slots") for r in rows}
     faults = {f.name: f for f in FAULTS}
     out = []
     for r in rows:
@@ -318,7 +440,8 @@ def table_rows(rows: list[dict]) -> list[list]:
         out.append([
             r["fault"], r["n"], r.get("reached", "-"), r["collisions"],
             _fmt(r["min_separation"], 2), _fmt(r.get("detect_s")), _fmt(r.get("replan_s")),
-            _fmt(r.get("all_hold_s")), _fmt(r.get("all_landed_s")), r.get("slots") or "-",
+            _fmt(r.get("all_hold_s")), _fmt(r.get("all_landed_s")), _fmt(r.get("home_s")),
+            r.get("slots") or "-",
             _fmt(ratio, 2), _fmt(r.get("wall_s"), 1),
         ])  # fmt: skip
     return out
@@ -376,6 +499,7 @@ def arguments() -> argparse.Namespace:
     parser.add_argument("--lost-after", type=float, help="the GCS's --lost-after")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--plot", metavar="PNG")
+    parser.add_argument("--faults", nargs="+", metavar="NAME", help="only these rows")
     args = parse_args(parser, FULL, QUICK)
     return args
 
@@ -383,16 +507,35 @@ def arguments() -> argparse.Namespace:
 def main() -> None:
     args = arguments()
     faults = [f for f in FAULTS if not args.quick or f.name in QUICK_FAULTS]
+    if args.faults:
+        faults = [f for f in faults if f.name in args.faults]
     rows = []
-    for n in args.vehicles:
-        for fault in faults:
-            print(f"faults: n = {n}, {fault.name} ...", file=sys.stderr, flush=True)
-            rows.append(fly(fault, n, args.seed, args))
-    rows.append(batch_row(args.batch_trials, args.seed))
+    with tempfile.TemporaryDirectory() as folder:
+        args.fence_file = Path(folder) / "fence.json"
+        fly_all(faults, rows, args)
+    if not args.faults:
+        rows.append(batch_row(args.batch_trials, args.seed))
     print(format_table(HEADERS, table_rows(rows)))
     if args.plot:
         plot(rows, args.plot)
         print(f"wrote {args.plot}")
+
+
+def fly_all(faults: list[Fault], rows: list[dict], args: argparse.Namespace) -> None:
+    """Every fault at every size; the fence's rows with a fence that cuts off a slot."""
+    for n in args.vehicles:
+        for fault in faults:
+            print(f"faults: n = {n}, {fault.name} ...", file=sys.stderr, flush=True)
+            if fault.fenced:
+                write_fence(args.fence_file, n, args.seed)
+            rows.append(fly(fault, n, args.seed, args))
+            print(f"faults: {json.dumps(rows[-1])}", file=sys.stderr, flush=True)
+
+
+def write_fence(path: Path, n: int, seed: int) -> None:
+    """The station's fence for the fence's row: the box around the starts (`start_box`)."""
+    fence = Fence.rectangle(*(tuple(map(float, corner)) for corner in start_box(n, seed)))
+    path.write_text(json.dumps(fence.as_local()))
 
 
 if __name__ == "__main__":

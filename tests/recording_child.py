@@ -96,7 +96,7 @@ class Swarm:
             v.poll(0.0)
             (x, y), (gx, gy) = self.positions[s], self.goals[s]
             self.positions[s] = (x + (gx - x) / 3, y + (gy - y) / 3)
-        self.recorder.scene(now, dict(self.positions), self.goals, self.slots, self.references)
+        self.recorder.scene(now, dict(self.positions), self.goals, self.slots, self.references, {})
         return now
 
     def relay_states(self) -> None:

@@ -15,9 +15,12 @@ from gcs.planning.modes import Mode
 from gcs.planning.scenario import Scenario, Step
 from gcs.station import Station, StationConfig
 from gcs.station.observer import EventKind
+from gcs.station.roster import Roster
+from gcs.station.swarm import Swarm, Tracked
 from protocol.errors import InputError
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from vehicle_sim.battery import Battery, BatteryParams, battery_for, drained
+from vehicle_sim.fence import Fence
 from vehicle_sim.vehicle import Vehicle, VehicleConfig
 
 ARM = dialect.MAV_CMD_COMPONENT_ARM_DISARM
@@ -145,3 +148,23 @@ def test_a_vehicle_that_fails_its_pre_flight_check_is_left_out_and_the_rest_fly(
     assert refused["vehicle"] == 4
     assert re.fullmatch(r"pre-flight: battery 1[45]%, below 30%", refused["reason"])
     until(lambda: not vehicles[3].armed or None)
+
+
+def test_the_pre_flight_checks_name_the_first_problem_of_each_vehicle():
+    fence = Fence.rectangle((-50.0, -50.0), (50.0, 50.0))
+    config = StationConfig(4, fence=fence)
+    roster = Roster(config, Swarm(), None, lambda event: None, lambda: 10.0, lambda: 0.1)
+
+    def vehicle(beat_s: float, battery: int | None, at: tuple[float, float]) -> Tracked:
+        tracked = Tracked(1, 10.0, 0.0, beat_s=beat_s, battery=battery)
+        tracked.state = dialect.MAVLink_formation_state_message(0, 0, *at, *at, 0, 0)
+        return tracked
+
+    assert roster.preflight_problem(vehicle(9.5, 80, (0.0, 0.0)), 10.0) is None
+    assert roster.preflight_problem(vehicle(9.5, None, (0.0, 0.0)), 10.0) is None  # not told
+    silent = roster.preflight_problem(vehicle(6.5, 80, (0.0, 0.0)), 10.0)
+    assert silent == "pre-flight: no heartbeat for 3.5 s"
+    weak = roster.preflight_problem(vehicle(9.5, 29, (0.0, 0.0)), 10.0)
+    assert weak == "pre-flight: battery 29%, below 30%"
+    outside = roster.preflight_problem(vehicle(9.5, 80, (60.0, 0.0)), 10.0)
+    assert outside == "pre-flight: at (60.0, 0.0), outside the fence"

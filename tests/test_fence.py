@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from harness import Events, formation, from_system, until
 
+from gcs.cli import main
 from gcs.launcher import LaunchConfig, vehicles_command
 from gcs.planning.fenced import phase_problem, scenario_problem
 from gcs.planning.modes import Mode, PhaseKind
@@ -214,4 +215,17 @@ def test_formation_plan_refuses_a_conversion_that_leaves_the_fence(tmp_path):
     assert far.returncode == 2 and far.stderr.splitlines()[-1] == (
         "formation plan: error: the plan leaves the fence: approach: robots 0, 1, 2, 3, 4, 5, 6, "
         "7, 8, 9, 10, 11, 12, 13, 14 would end outside it"
+    )
+
+
+def test_a_flight_altitude_above_the_fences_ceiling_is_refused_before_anything_flies(
+    tmp_path, capsys
+):
+    fence = write(tmp_path, {"polygon": [[-900, -900], [900, -900], [900, 900], [-900, 900],
+                                         [-900, -900]], "max_altitude": 60})  # fmt: skip
+    assert main(["gcs", f"--fence={fence}", "--altitude=50", "--altitude-step=6",
+                 "--altitude-layers=3", "--no-log", "--wait=0"]) == 2  # fmt: skip
+    (line,) = capsys.readouterr().err.splitlines()
+    assert (
+        line == "formation gcs: error: the flight altitude 62 m is above the fence's ceiling 60 m"
     )

@@ -116,7 +116,7 @@ def test_a_malformed_frame_is_served_raw_as_dropped_and_never_decoded(live):
     with watching(live, [RAW_TOPIC, "/scene"]) as client:
         now = time.time()
         live.frame("rx", now, PEER, GARBAGE, None)
-        live.scene(now, {1: (1.0, 2.0)}, {1: (3.0, 4.0)}, [(3.0, 4.0)], {})
+        live.scene(now, {1: (1.0, 2.0)}, {1: (3.0, 4.0)}, [(3.0, 4.0)], {}, {1: 10.0})
         got = {m.topic: m for m in (client.receive(WAIT_S), client.receive(WAIT_S))}
         assert not any(
             topic.startswith("/mavlink/") for topic in client.channels if topic != RAW_TOPIC
@@ -132,12 +132,12 @@ def test_each_vehicle_gets_a_location_channel_with_its_first_scene():
     origin = Origin(60.0, -150.0, 30.0)
     live = LiveView("127.0.0.1", 0, origin=origin)
     try:
-        live.scene(time.time(), {4: (10.0, -20.0)}, {}, [], {})
+        live.scene(time.time(), {4: (10.0, -20.0)}, {}, [], {}, {})
         with watching(live, ["/vehicle/4/location"]) as client:
             channel = client.channels["/vehicle/4/location"]
             assert (channel["schemaName"], channel["encoding"]) == ("foxglove.LocationFix", "json")
             now = time.time()
-            live.scene(now, {4: (12.5, -20.0), 300: (0.0, 0.0)}, {}, [], {})
+            live.scene(now, {4: (12.5, -20.0), 300: (0.0, 0.0)}, {}, [], {}, {})
             message = client.receive(WAIT_S)
             client.wait_for(["/vehicle/300/location"])  # a newcomer is advertised
     finally:

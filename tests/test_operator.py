@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
+import re
 import socket
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 from harness import LOW_ALTITUDE_M, Events, until
 
+from gcs.commands.ctl import status_table
 from gcs.control.client import AsyncControl, Control, ControlError
 from gcs.control.endpoint import MAX_LINE_BYTES, ControlEndpoint
 from gcs.control.requests import ALL, Action, parse_request
@@ -155,8 +157,15 @@ def test_held_they_stay_put_resumed_they_go_on_converted_they_fly_the_new_format
     )
     call = station.operator.call
     until(lambda: station.members or None)
+    tracked = station.swarm.vehicles.values()  # at the altitude by its next GLOBAL_POSITION_INT
+    until(lambda: all(abs(v.altitude - LOW_ALTITUDE_M) < 0.001 for v in tracked) or None)
     status = call({"command": "status"}, "test")
     assert [v["vehicle"] for v in status["vehicles"]] == ["1", "2", "3", "4"]
+    assert all(v["flight"] == "in air" and v["frames_lost"] == 0 for v in status["vehicles"])
+    table = status_table(status["vehicles"])
+    assert table[0].split() == ["vehicle", "kind", "mode", "armed", "flight", "x", "y", "alt",
+                                "batt", "phase", "heard", "lost", "state"]  # fmt: skip
+    assert re.search(r" yes +in air ", table[1]) and table[1].split()[-2:] == ["0", "member"]
     assert phases_started(events) == []  # waits for the operator
     assert call({"command": "start"}, "test")["scenario"] == "flying"
     until(lambda: phases_started(events) or None)

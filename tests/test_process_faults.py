@@ -8,7 +8,7 @@ import math
 import time
 
 import pytest
-from harness import free_port, gcs_port, receive, vehicle_args
+from harness import LOW_ALTITUDE_M, free_port, gcs_port, receive, vehicle_args
 
 from gcs.evaluation.report import SimParams
 from gcs.recording.reader import read_recording
@@ -16,6 +16,7 @@ from gcs.recording.summary import link_counters
 from protocol.link import Link, Received
 from protocol.mavlink import DEFAULT_SLOT_RATE, StateFlag, dialect
 from vehicle_sim.paper import random_start
+from vehicle_sim.vertical import DESCENT_RATE
 
 pytestmark = pytest.mark.process
 
@@ -25,8 +26,9 @@ FAST = ("--slot-rate=10",)
 
 
 def gcs_args(*extra: str, port: int = 0) -> list[str]:
+    """A GCS on loopback whose vehicles fly low (a climb of a third of a second)."""
     return ["gcs", f"--listen=udpin:127.0.0.1:{port}", "--events", "--json", "--lost-after=1",
-            "--admit-after=1", *FAST, *extra]  # fmt: skip
+            "--admit-after=1", f"--altitude={LOW_ALTITUDE_M}", *FAST, *extra]  # fmt: skip
 
 
 def start_vehicles(spawn, port: int, sysids, n: int, seed: int = 0, *extra: str) -> dict:
@@ -141,11 +143,16 @@ def test_a_gcs_killed_mid_phase_leaves_every_vehicle_holding_then_landed(spawn):
         got = receive(ear, done, timeout=30)
     assert set(holding) == set(told) == {1, 2, 3, 4}
     assert all(t < 1 + 1.0 for t, _, _ in holding.values())  # gcs timeout, a slot, the kill
-    assert all(t < 1 + 2 + 1.5 for t in landed.values())
-    # Both timeouts run from the last frame a vehicle heard, a little before the kill: landed
-    # --land-after after holding for the GCS, to a turn of its loop (a slot).
+    descent_s = LOW_ALTITUDE_M / DESCENT_RATE
+    assert all(t < 1 + 2 + descent_s + 1.5 for t in landed.values())
+    # Both timeouts run from the last frame a vehicle heard, a little before the kill: down
+    # --land-after after holding for the GCS and its descent, each to a turn of its loop (a slot).
     slot_s = 1 / DEFAULT_SLOT_RATE
-    assert all(2 - slot_s <= landed[s] - told[s] < 2 + slot_s for s in landed), (told, landed)
+    down_s = 2 + descent_s
+    assert all(down_s - slot_s <= landed[s] - told[s] < down_s + 2 * slot_s for s in landed), (
+        told,
+        landed,
+    )
     for sysid, (_, x, y) in holding.items():
         states = [
             r.msg

@@ -70,6 +70,7 @@ def test_ctl_holds_lands_stops_takes_off_and_brings_home_own_and_plain_vehicles(
     refused, reply = ctl(control, "hold", "3")
     assert refused == 1 and "motors stopped" in reply["results"]["3"]["reason"]
     assert ctl(control, "pause")[0] == 0  # the scenario waits after its step, for the return
+
     status, reply = ctl(control, "takeoff", "2", "6", "--altitude=3")  # they fly again
     assert status == 0 and set(reply["results"]) == {"2", "6"}, reply
     said(launch, "6: planning again for 5 vehicles")  # admitted, with 2 or after it

@@ -13,8 +13,10 @@ from test_recording import messages
 
 from gcs.recording.channels import location_topic
 from gcs.recording.reader import Recording, read_recording
+from gcs.recording.summary import summary
 from protocol.errors import InputError
 from protocol.geodetic import Origin, to_local
+from vehicle_sim.firmware import PX4_LAND
 
 pytestmark = pytest.mark.process
 
@@ -92,7 +94,7 @@ def test_the_scene_gives_every_vehicle_a_location_fix_around_the_stations_origin
     recording = read_recording(log)
     assert recording.origin == origin
     known = {
-        (location_topic(s), scene.time_ns): p for scene in recording.scenes
+        (location_topic(s), scene.time_ns): (*p, scene.altitudes[s]) for scene in recording.scenes
         for s, p in scene.positions.items()
     }  # fmt: skip
     fixes = messages(log, [location_topic(s) for s in (1, 2, 3, 4)])
@@ -101,9 +103,10 @@ def test_the_scene_gives_every_vehicle_a_location_fix_around_the_stations_origin
     for _, channel, message in fixes:
         fix = json.loads(message.data)
         north, east, _ = to_local(origin, fix["latitude"], fix["longitude"])
-        x, y = known[channel.topic, message.log_time]
-        assert math.hypot(north - x, east - y) < 1e-6
-        assert math.hypot(north, east) < 1000.0 and fix["altitude"] == origin.altitude
+        x, y, altitude = known[channel.topic, message.log_time]
+        assert math.hypot(north - x, east - y) < 1e-6 and math.hypot(north, east) < 1000.0
+        assert fix["altitude"] == pytest.approx(origin.altitude + altitude, abs=1e-3)
+        assert altitude == pytest.approx(2.0, abs=0.3)  # each flies at --altitude
     for s in (1, 2, 3):
         fix = json.loads(messages(log, [location_topic(s)])[-1][2].data)
         said = json.loads(messages(log, [f"/mavlink/{s}/GLOBAL_POSITION_INT"])[-1][2].data)
@@ -111,3 +114,15 @@ def test_the_scene_gives_every_vehicle_a_location_fix_around_the_stations_origin
         x, y, _ = to_local(origin, fix["latitude"], fix["longitude"])
         # At rest once the run is over; GLOBAL_POSITION_INT's 1e-7 degrees are 1.1 cm.
         assert math.hypot(north - x, east - y) < 0.1
+    table = summary(recording, [])
+    rows = {
+        r.split()[0]: r.split()
+        for r in table.splitlines()
+        if r.split()[:1] in [["1"], ["2"], ["3"]]
+    }
+    # Ours hover where the run left them; the stock one was landed at the end (PX4's LAND).
+    assert [rows[s][1:4] for s in "12"] == [["generic", "0", "yes"]] * 2
+    assert rows["3"][1:4] == ["px4", str(PX4_LAND), "no"]
+    for s, altitude in (("1", 2.0), ("2", 2.0), ("3", 0.0)):  # charged, every frame heard
+        assert float(rows[s][4]) == pytest.approx(altitude, abs=0.3) and int(rows[s][5]) > 90
+        assert rows[s][9] == "0"

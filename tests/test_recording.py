@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from gcs.recording import foxglove, schemas
 from gcs.recording.decoded import Decoder
-from gcs.recording.metadata import origin_of
+from gcs.recording.metadata import fence_of, origin_of
 from gcs.recording.reader import read_recording
 from gcs.recording.recorder import Recorder, finish_on_signals, log_path
 from gcs.recording.wire import RAW_TOPIC, SCENE_TOPIC, parse_entries
@@ -25,6 +25,7 @@ from protocol.geodetic import DEFAULT_ORIGIN, Origin, to_local
 from protocol.link import EVERYONE, Link
 from protocol.mavlink import GCS_COMPID, GCS_SYSID, VEHICLE_COMPID, dialect
 from protocol.messages import heartbeat
+from vehicle_sim.fence import Fence
 
 SYSIDS = (1, 2, 3)
 SLOTS = 6
@@ -105,7 +106,10 @@ def fly(path: Path) -> Run:
             hub.send(dialect.MAVLink_formation_tick_message(k, 1), to=EVERYONE)
             positions = {s: (100.0 * s + 0.125, -40.0 * k) for s in SYSIDS}
             goals = {s: (float(s), -float(s)) for s in SYSIDS}
-            recorder.scene(time.time(), positions, goals, list(goals.values()), {2: 1, 3: 1})
+            altitudes = {s: 5.0 * s for s in SYSIDS}
+            recorder.scene(
+                time.time(), positions, goals, list(goals.values()), {2: 1, 3: 1}, altitudes
+            )
         report = {"name": "form", "phase": 1, "practical_cost": 4.5, "min_separation": float("inf")}
         recorder.event(time.time(), "phase_finished", report)
         recorder.event(time.time(), "vehicle_lost", {"system": 3})
@@ -299,6 +303,9 @@ def test_the_3d_scene_is_a_foxglove_scene_update(run: Run) -> None:
         (p["pose"]["position"]["x"], p["pose"]["position"]["y"]) for p in vehicles["spheres"]
     ]
     assert centres == [(100.0 * s + 0.125, -40.0 * (SLOTS - 1)) for s in SYSIDS]
+    assert [p["pose"]["position"]["z"] for p in vehicles["spheres"]] == [5.0 * s for s in SYSIDS]
+    goals = [c["pose"]["position"]["z"] for c in entities["goals"]["cubes"]]
+    assert goals == [5.0 * s for s in SYSIDS]  # each at its vehicle's altitude
     assert [t["text"] for t in vehicles["texts"]] == ["1", "2", "3"]
     (lines,) = entities["references"]["lines"]
     assert lines["type"] == 2 and len(lines["points"]) == 4  # LINE_LIST: 2 -> 1, 3 -> 1
@@ -326,7 +333,8 @@ def test_each_vehicle_has_a_location_fix_per_scene_that_converts_back_to_its_pos
         for _, _, message in fixes:
             fix = json.loads(message.data)
             assert fix.keys() == json.loads(schema.data)["properties"].keys()
-            assert fix["frame_id"] == f"vehicle/{s}" and fix["altitude"] == ORIGIN.altitude
+            assert fix["frame_id"] == f"vehicle/{s}"
+            assert fix["altitude"] == pytest.approx(ORIGIN.altitude + 5.0 * s, abs=1e-3)
             assert fix["timestamp"]["sec"] * 10**9 + fix["timestamp"]["nsec"] == message.log_time
             assert fix["position_covariance_type"] == 0  # UNKNOWN
             (known,) = [p for p in compact[message.log_time]["positions"] if p["system"] == s]
@@ -340,7 +348,9 @@ def test_each_vehicle_has_a_location_fix_per_scene_that_converts_back_to_its_pos
 def test_a_scene_may_name_vehicles_beyond_mavlink_system_ids(tmp_path: Path) -> None:
     path = tmp_path / "wide.mcap"
     with Recorder(path) as recorder:
-        recorder.scene(time.time(), {7: (1.0, 2.0), 1000: (3.0, 4.0)}, {1000: (0.0, 0.0)}, [], {})
+        recorder.scene(
+            time.time(), {7: (1.0, 2.0), 1000: (3.0, 4.0)}, {1000: (0.0, 0.0)}, [], {}, {}
+        )
     assert read_recording(path).scenes[0].positions == {7: (1.0, 2.0), 1000: (3.0, 4.0)}
     ((_, _, message),) = messages(path, ["/vehicle/1000/location"])
     assert json.loads(message.data)["frame_id"] == "vehicle/1000"
@@ -436,3 +446,46 @@ def test_a_signal_the_process_was_started_ignoring_stays_ignored(tmp_path: Path)
     finally:
         signal.signal(signal.SIGINT, before)
     assert [event.kind for event in read_recording(tmp_path / "run.mcap").events] == ["still"]
+
+
+@pytest.mark.process
+def test_the_fence_is_in_the_metadata_every_scene_and_on_the_map(tmp_path: Path) -> None:
+    path = tmp_path / "fenced.mcap"
+    fence = Fence(((-50.0, -40.0), (60.0, -40.0), (60.0, 70.0), (-50.0, 70.0)), 30.0)
+    with Recorder(path, origin=ORIGIN, fence=fence) as recorder:
+        for k in range(2):
+            recorder.scene(time.time(), {1: (float(k), 0.0)}, {}, [], {}, {1: 10.0})
+    recording = read_recording(path)
+    assert fence_of(recording.metadata) == fence
+    assert recording.scenes[-1].altitudes == {1: 10.0}
+    updates = [json.loads(m.data) for _, _, m in messages(path, ["/scene"])]
+    assert len(updates) == 2
+    for update in updates:
+        (drawn,) = [e for e in update["entities"] if e["id"] == "fence"]
+        ground, ceiling = drawn["lines"]
+        assert ground["type"] == ceiling["type"] == 1  # LINE_LOOP
+        corners = [(p["x"], p["y"]) for p in ground["points"]]
+        assert corners == list(fence.vertices)
+        assert {p["z"] for p in ground["points"]} == {0.0}
+        assert {p["z"] for p in ceiling["points"]} == {30.0}
+    maps = messages(path, ["/fence"])
+    assert len(maps) == 2 and maps[0][0].name == "foxglove.GeoJSON"
+    (feature,) = json.loads(json.loads(maps[-1][2].data)["geojson"])["features"]
+    ring = feature["geometry"]["coordinates"][0]
+    assert ring[0] == ring[-1] and len(ring) == 5
+    for (longitude, latitude), corner in zip(
+        ring, (*fence.vertices, fence.vertices[0]), strict=True
+    ):
+        north, east, _ = to_local(ORIGIN, latitude, longitude)
+        assert np.hypot(north - corner[0], east - corner[1]) < 1e-6
+
+
+@pytest.mark.process
+def test_a_recording_without_a_fence_draws_none(tmp_path: Path) -> None:
+    path = tmp_path / "open.mcap"
+    with Recorder(path) as recorder:
+        recorder.scene(time.time(), {1: (0.0, 0.0)}, {}, [], {}, {})
+    assert fence_of(read_recording(path).metadata) is None
+    update = json.loads(messages(path, ["/scene"])[0][2].data)
+    assert "fence" not in {e["id"] for e in update["entities"]}
+    assert messages(path, ["/fence"]) == []

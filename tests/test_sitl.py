@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from test_recording import messages
 
 from gcs.sitl import ENVIRONMENT
 from protocol.geodetic import DEFAULT_ORIGIN, DEGREES_E7, MM, to_local
@@ -97,6 +98,20 @@ def sysid_of(argv: list[str]) -> int | None:
     return int(argv[argv.index("--sysid") + 1]) if "--sysid" in argv else None
 
 
+def took_the_fence(log: Path, sysid: int) -> bool:
+    """Whether the autopilot accepted the fence's upload (MISSION_ACK of mission_type FENCE) and
+    said its last fence parameter set (ArduPilot's FENCE_ENABLE 1, PX4's ceiling of 60 m)."""
+    decoded = {
+        kind: [json.loads(m.data) for _, _, m in messages(log, [f"/mavlink/{sysid}/{kind}"])]
+        for kind in ("MISSION_ACK", "PARAM_VALUE")
+    }
+    accepted = any(a["type"] == 0 and a["mission_type"] == 1 for a in decoded["MISSION_ACK"])
+    last = {("FENCE_ENABLE", 1.0), ("GF_MAX_VER_DIST", 60.0)}
+    return accepted and any(
+        (v["param_id"], v["param_value"]) in last for v in decoded["PARAM_VALUE"]
+    )
+
+
 def sitl_folders() -> set[Path]:
     return set(Path(tempfile.gettempdir()).glob("formation-sitl-*"))
 
@@ -112,11 +127,15 @@ def test_arducopters_px4s_and_ours_take_off_fly_two_modes_lose_one_and_land(spaw
         {"formation": "line", "mode": "center"},
     ]
     log = tmp_path / "run.mcap"
+    fence = tmp_path / "fence.json"
+    corners = [[0, -60], [400, -60], [400, 330], [0, 330], [0, -60]]
+    fence.write_text(json.dumps({"polygon": corners, "max_altitude": 60}))
     folders = sitl_folders()
     launch = spawn(
         "launch",
         f"--scenario={scenario(tmp_path, 8, steps)}",
         "--sitl=ardupilot:2,px4:2",
+        f"--fence={fence}",
         "--seed=4",
         "--json",
         f"--log={log}",
@@ -143,4 +162,5 @@ def test_arducopters_px4s_and_ours_take_off_fly_two_modes_lose_one_and_land(spaw
     tracks = flown_positions(log, {5, 6, 7, 8})
     assert all(len(track) > 50 for track in tracks.values()), {s: len(t) for s, t in tracks.items()}
     assert closest_approach(tracks) > SEPARATION_M
+    assert all(took_the_fence(log, sysid) for sysid in (5, 6, 7, 8))
     assert not sitl_processes() and sitl_folders() == folders

@@ -210,7 +210,7 @@ def test_a_new_station_takes_over_the_vehicles_where_they_hold(fleet, hub):
         pass
 
     class CrashMidPhase(Events):
-        def scene(self, time_s, positions, goals, slots, references):
+        def scene(self, time_s, positions, goals, slots, references, altitudes):
             if len(self.of(EventKind.PHASE_STARTED)) == 2:
                 raise Crash
 
@@ -250,7 +250,7 @@ class Scenes(Events):
         super().__init__()
         self.scenes: list[dict] = []
 
-    def scene(self, time_s, positions, goals, slots, references) -> None:
+    def scene(self, time_s, positions, goals, slots, references, altitudes) -> None:
         self.scenes.append(dict(positions))
 
 

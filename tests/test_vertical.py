@@ -165,3 +165,15 @@ def test_a_kill_in_the_air_stops_its_motors_it_is_on_the_ground_at_once():
     vehicle.watchdog(3.0)
     assert command(vehicle, ARM, 3.0, 0.0, 21196.0)[0] == ACCEPTED
     assert vehicle.altitude == 0.0 and vehicle.vertical.flight == ON_GROUND
+
+
+def test_a_take_off_while_it_lands_calls_the_landing_off_and_climbs_again():
+    vehicle = make()
+    take_off(vehicle, 4.0)
+    vehicle.watchdog(2.0)
+    command(vehicle, LAND, 2.0)
+    vehicle.watchdog(3.0)  # down to 3 m
+    result, replies = command(vehicle, TAKEOFF, 3.0, 0, 0, 0, 0, 0, 0, 6.0)
+    assert result == ACCEPTED and landed_states(replies) == [TAKING_OFF]
+    assert landed_states(vehicle.watchdog(4.0)) == [IN_AIR] and vehicle.altitude == 6.0
+    assert vehicle.armed

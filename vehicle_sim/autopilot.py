@@ -41,6 +41,7 @@ from vehicle_sim.common import (
     Reply,
 )
 from vehicle_sim.failsafe import SETPOINT_TIMEOUT_S
+from vehicle_sim.fence_mission import FenceMission
 from vehicle_sim.firmware import (
     BODY_FRAMES,
     GROUND_DISARM_S,
@@ -186,15 +187,31 @@ class PlainVehicle(CommonVehicle):
         for msgid in self.firmware.telemetry_group:
             self._stream(msgid, 1.0 / config.telemetry_rate, now)
         self.telemetry_period = min(self.streams.values(), default=None)  # ArduPilot's: none
+        self.fence_mission = FenceMission(
+            config.firmware.fence_params,
+            config.firmware.bytewise_params,
+            later_requests_int=config.firmware.bytewise_params,
+            origin=config.origin,
+        )
+        """A fence uploaded to it, and its fence parameters."""
+        mission = self.fence_mission
         self._handlers |= {
             "SET_POSITION_TARGET_LOCAL_NED": self._on_local_setpoint,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_global_setpoint,
+            "MISSION_COUNT": self._mine(mission.count),
+            "MISSION_ITEM_INT": self._mine(mission.item),
+            "PARAM_SET": self._mine(mission.param_set),
+            "PARAM_REQUEST_READ": self._mine(mission.param_read),
         }
         self._commands[dialect.MAV_CMD_DO_SET_MODE] = self._set_mode
         self._commands[dialect.MAV_CMD_NAV_TAKEOFF] = self._takeoff
         self._commands[dialect.MAV_CMD_NAV_LAND] = self._land
         self._requestable[dialect.MAVLINK_MSG_ID_ATTITUDE] = self.attitude
         self._requestable[dialect.MAVLINK_MSG_ID_SYS_STATUS] = self.sys_status
+
+    def _mine(self, handle: Callable[[MAVLinkMessage], Reply]) -> Callable[..., Reply]:
+        """A handler of the messages meant for it (target_system its own, or 0)."""
+        return lambda msg, now: handle(msg) if self._for_me(msg) else []
 
     @property
     def mode(self) -> str:

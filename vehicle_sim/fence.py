@@ -54,6 +54,11 @@ class Fence:
         (x0, y0), (x1, y1) = low, high
         return cls(((x0, y0), (x1, y0), (x1, y1), (x0, y1)))
 
+    def as_local(self) -> dict:
+        """The fence in the module's local format (what `fence_from` reads back)."""
+        ring = [list(v) for v in (*self.vertices, self.vertices[0])]
+        return {"polygon": ring, "max_altitude": self.max_altitude}
+
     def contains(self, x: float, y: float) -> bool:
         """Whether (x, y) is inside the fence or on it; a point of a rectangle's (the arena's)
         by comparisons alone, as a vehicle checks every move it makes."""
@@ -130,12 +135,13 @@ def load_fence(path: str | Path, origin: Origin) -> Fence:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"fence {path} is not JSON: {exc}") from None
     try:
-        return _fence_of(data, origin)
+        return fence_from(data, origin)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 
 
-def _fence_of(data: object, origin: Origin) -> Fence:
+def fence_from(data: object, origin: Origin) -> Fence:
+    """The fence a JSON document gives (the module's formats; InputError)."""
     if isinstance(data, dict) and "polygon" in data:
         ring, ceiling = _ring(data["polygon"]), data.get("max_altitude")
     else:

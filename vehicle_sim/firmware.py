@@ -99,6 +99,10 @@ class Firmware:
     telemetry_group: tuple[int, ...]
     zeros_until_located: bool
     tells_arming: bool
+    fence_params: Mapping[str, tuple[float, int]]
+    """Its fence parameters' defaults and MAV_PARAM_TYPEs (measured)."""
+    bytewise_params: bool
+    """Its integer parameters travel as their bits in PARAM_VALUE's float (PX4), else cast."""
 
 
 PX4_HOLD = _px4_mode(4, 3)
@@ -132,6 +136,12 @@ PX4 = Firmware(
     telemetry_group=(*TELEMETRY_IDS, dialect.MAVLINK_MSG_ID_ATTITUDE),
     zeros_until_located=False,
     tells_arming=False,
+    fence_params={  # (measured: GF_ACTION an INT32, hold)
+        "GF_ACTION": (2.0, dialect.MAV_PARAM_TYPE_INT32),
+        "GF_MAX_VER_DIST": (0.0, dialect.MAV_PARAM_TYPE_REAL32),
+        "GF_MAX_HOR_DIST": (0.0, dialect.MAV_PARAM_TYPE_REAL32),
+    },
+    bytewise_params=True,
 )
 ARDUPILOT_GUIDED = 4
 ARDUPILOT_LAND = 9
@@ -162,6 +172,13 @@ ARDUPILOT = Firmware(
     telemetry_group=(),
     zeros_until_located=True,
     tells_arming=True,
+    fence_params={  # (measured)
+        "FENCE_ENABLE": (0.0, dialect.MAV_PARAM_TYPE_INT8),
+        "FENCE_TYPE": (7.0, dialect.MAV_PARAM_TYPE_INT8),
+        "FENCE_ALT_MAX": (100.0, dialect.MAV_PARAM_TYPE_REAL32),
+        "FENCE_ACTION": (1.0, dialect.MAV_PARAM_TYPE_INT8),
+    },
+    bytewise_params=False,
 )
 FIRMWARES = {firmware.name: firmware for firmware in (PX4, ARDUPILOT)}
 

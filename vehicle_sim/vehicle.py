@@ -311,14 +311,12 @@ class Vehicle(CommonVehicle):
         return ACCEPTED, [statustext("landed", dialect.MAV_SEVERITY_INFO), *self._touch_down(now)]
 
     def _take_off(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
-        """NAV_TAKEOFF: armed, up to param7 metres above home (in the air: to that altitude);
-        answered with its landed state."""
+        """NAV_TAKEOFF: armed, up to param7 metres above home (in the air: to that altitude; a
+        landing is called off); answered with its landed state."""
         failed = dialect.MAV_RESULT_FAILED
         altitude, ceiling = msg.param7, self.config.fence.max_altitude
         if not self.armed:
             return self._deny("take-off: not armed", failed)
-        if self.vertical.flight == LANDING:
-            return self._deny("take-off: landing", failed)
         if not (math.isfinite(altitude) and altitude > 0):
             return self._deny(f"take-off altitude {altitude:g}")
         if ceiling is not None and altitude > ceiling:

@@ -47,7 +47,8 @@ class Vertical:
 
 
 def taken_off(vertical: Vertical, altitude: float) -> Vertical:
-    """Up to altitude: a take-off from the ground, a new altitude in the air."""
+    """Up to altitude: a take-off from the ground (or from a landing, called off), a new
+    altitude in the air."""
     flight = IN_AIR if vertical.flight == IN_AIR else TAKING_OFF
     return replace(vertical, flight=flight, target=altitude)
 
@@ -61,7 +62,7 @@ def flown(vertical: Vertical, seconds: float, climb_rate: float, descent_rate: f
     """After `seconds` on its way: a take-off ends at its altitude (IN_AIR), a landing on the
     ground (ON_GROUND: touched down)."""
     if not vertical.airborne or seconds <= 0:
-        return replace(vertical, speed=0.0)
+        return vertical if vertical.speed == 0.0 else replace(vertical, speed=0.0)
     rate = climb_rate if vertical.target > vertical.altitude else descent_rate
     altitude = toward(vertical.altitude, vertical.target, rate * seconds)
     flight = vertical.flight

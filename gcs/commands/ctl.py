@@ -130,8 +130,8 @@ def lines(action: str, reply: Reply) -> list[str]:
 
 
 def status_table(vehicles: list[dict]) -> list[str]:
-    header = f"{'vehicle':>7} {'kind':<9} {'mode':>5} {'armed':<5} {'x':>9} {'y':>9} {'alt':>6}"
-    rows = [header + f" {'batt':>4} {'phase':>5} {'heard':>6}  state"]
+    header = f"{'vehicle':>7} {'kind':<9} {'mode':>5} {'armed':<5} {'flight':<9} {'x':>9} {'y':>9}"
+    rows = [header + f" {'alt':>6} {'batt':>4} {'phase':>5} {'heard':>6} {'lost':>5}  state"]
     for v in vehicles:
         if not v.get("known", True):
             rows.append(f"{v['vehicle']:>7} unknown")
@@ -142,8 +142,9 @@ def status_table(vehicles: list[dict]) -> list[str]:
         state = v["left_out"] or ("lost" if v["lost"] else "member" if v["member"] else "-")
         rows.append(
             f"{v['vehicle']:>7} {v['kind'] or '-':<9} {_text(v['mode']):>5} "
-            f"{'yes' if v['armed'] else 'no':<5} {x:>9.2f} {y:>9.2f} {altitude:>6} {battery:>4} "
-            f"{_text(v['phase']):>5} {v['last_heard_s']:>5.1f}s  {state}"
+            f"{'yes' if v['armed'] else 'no':<5} {v['flight'] or '-':<9} {x:>9.2f} {y:>9.2f} "
+            f"{altitude:>6} {battery:>4} {_text(v['phase']):>5} {v['last_heard_s']:>5.1f}s "
+            f"{v['frames_lost']:>5}  {state}"
         )
     return rows
 

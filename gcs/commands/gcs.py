@@ -241,6 +241,7 @@ def open_recorder(args: argparse.Namespace, swarm: SwarmOptions, link: str) -> R
         seed=swarm.seed,
         link=link,
         origin=swarm.origin,
+        fence=swarm.fence,
     )
     finish_on_signals(recorder)
     return recorder
@@ -304,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_of(args)
     swarm = SwarmOptions.parsed(args, scenario.vehicles)
     config = station_config(swarm, args, args.wait)
-    live = live_observer(args)
+    live = live_observer(args, swarm.fence)
     listens = args.listen or [DEFAULT_LISTEN]
     check_room(config.vehicles, len(listens))
     per_network = math.ceil(config.vehicles / len(listens))

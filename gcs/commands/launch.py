@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         fence_file=swarm.fence_file,
     )
     control = open_control(args)
-    live = live_observer(args)
+    live = live_observer(args, swarm.fence)
     recorder = open_recorder(args, swarm, "udpin:127.0.0.1 (launcher)")
     observer = observers(recorder, live, ProgressLines(sys.stderr, "formation launch"))
     print(

@@ -7,6 +7,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
+from gcs.recording.metadata import fence_of
 from gcs.station.observer import NullObserver, Observer
 from protocol.address import parse_host_port
 from protocol.errors import AddressError
@@ -15,6 +16,7 @@ from protocol.geodetic import DEFAULT_ORIGIN
 if TYPE_CHECKING:
     from gcs.live.server import LiveView
     from gcs.recording.reader import Recording
+    from vehicle_sim.fence import Fence
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -41,17 +43,24 @@ def add_live_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def start_live(args: argparse.Namespace, recording: Recording | None = None) -> LiveView:
+def start_live(
+    args: argparse.Namespace, recording: Recording | None = None, fence: Fence | None = None
+) -> LiveView:
     """The LiveView --live asks for, announced on stderr (InputError if it cannot listen):
-    for a recording, with its channels made at once and its origin; else around --origin."""
+    for a recording, with its channels made at once, its origin and its fence; else around
+    --origin, with the station's fence."""
     from gcs.live.server import LiveView  # only with --live: the SDK starts a runtime of its own
 
     if recording is None:
-        live = LiveView(*args.live, origin=getattr(args, "origin", DEFAULT_ORIGIN))
+        live = LiveView(*args.live, origin=getattr(args, "origin", DEFAULT_ORIGIN), fence=fence)
     else:
         vehicles = {vehicle for scene in recording.scenes for vehicle in scene.positions}
         live = LiveView(
-            *args.live, recording.frames, origin=recording.origin, vehicles=sorted(vehicles)
+            *args.live,
+            recording.frames,
+            origin=recording.origin,
+            fence=fence_of(recording.metadata),
+            vehicles=sorted(vehicles),
         )
     print(
         f"formation {args.command}: serving Foxglove at {live.url} (Open connection there)",
@@ -61,6 +70,7 @@ def start_live(args: argparse.Namespace, recording: Recording | None = None) -> 
     return live
 
 
-def live_observer(args: argparse.Namespace) -> Observer:
-    """The station's live view with --live, else an observer that does nothing."""
-    return NullObserver() if args.live is None else start_live(args)
+def live_observer(args: argparse.Namespace, fence: Fence | None) -> Observer:
+    """The station's live view with --live (its fence drawn), else an observer that does
+    nothing."""
+    return NullObserver() if args.live is None else start_live(args, fence=fence)

@@ -67,4 +67,6 @@ def _serve(live: LiveView, item: Item) -> None:
     elif isinstance(item, Event):
         live.event_at(item.time_ns, item.kind, item.data)
     else:
-        live.scene_at(item.time_ns, item.positions, item.goals, item.slots, item.references)
+        live.scene_at(
+            item.time_ns, item.positions, item.goals, item.slots, item.references, item.altitudes
+        )

@@ -51,6 +51,7 @@ from protocol.address import SockAddr
 from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, dialect, frame_header, vehicle_id
+from vehicle_sim.fence import Fence
 
 Point = tuple[float, float]
 NAME = "formation-gcs"
@@ -65,7 +66,8 @@ class LiveView:
     """Serves on host:port (0: any free port; InputError if it cannot listen there). The
     station calls the Observer methods (times in seconds); a replay calls the ``*_at`` methods,
     which take the recording's times in ns so that it serves the recorded messages exactly.
-    origin: the station's, around which the vehicles' locations are given."""
+    origin: the station's, around which the vehicles' locations are given; fence: the station's,
+    drawn in the scene and on the map."""
 
     def __init__(
         self,
@@ -74,12 +76,14 @@ class LiveView:
         frames: Iterable[RawFrame] = (),
         *,
         origin: Origin = DEFAULT_ORIGIN,
+        fence: Fence | None = None,
         vehicles: Iterable[int] = (),
     ) -> None:
         """frames and vehicles: a recording's, whose decoded and location channels are made
         before the server starts, so that a client sees every topic from the start."""
         self._context = foxglove.Context()
         self._origin = origin
+        self._fence = fence
         self._json = {name: self._json_channel(name) for name in SCHEMAS}
         self._locations: dict[int, foxglove.Channel] = {}
         self._raw = foxglove.Channel(
@@ -160,8 +164,9 @@ class LiveView:
         goals: Mapping[int, Point],
         slots: Sequence[Point],
         references: Mapping[int, int],
+        altitudes: Mapping[int, float],
     ) -> None:
-        self.scene_at(int(time_s * 1e9), positions, goals, slots, references)
+        self.scene_at(int(time_s * 1e9), positions, goals, slots, references, altitudes)
 
     def close(self) -> None:
         """Serve the frames still gathered, give a watching client LINGER_S to take what was
@@ -203,16 +208,20 @@ class LiveView:
         goals: Mapping[int, Point],
         slots: Sequence[Point],
         references: Mapping[int, int],
+        altitudes: Mapping[int, float],
     ) -> None:
         if self._closed:
             return
         self._flush_raw()
         if self._json[SCENE_TOPIC].has_sinks() or self._json[SCENE_3D_TOPIC].has_sinks():
-            for name, document in scene_messages(time_ns, positions, goals, slots, references):
+            scene = scene_messages(
+                time_ns, positions, goals, slots, references, altitudes, self._fence, self._origin
+            )
+            for name, document in scene:
                 self._log(name, time_ns, jsonable(document))
         located = [self._location_channel(vehicle).has_sinks() for vehicle in positions]
         if any(located):
-            for name, document in location_messages(time_ns, positions, self._origin):
+            for name, document in location_messages(time_ns, positions, self._origin, altitudes):
                 self._log(name, time_ns, document)
 
     # -- channels ------------------------------------------------------------------------------

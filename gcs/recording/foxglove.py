@@ -5,16 +5,24 @@ here (Foxglove knows these schemas by name)."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from protocol.geodetic import Origin, to_geodetic
+from vehicle_sim.fence import Fence
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
 LOCATION_FIX = "foxglove.LocationFix"
 LOG = "foxglove.Log"
+GEOJSON = "foxglove.GeoJSON"
 FRAME_ID = "formation"
-"""The scene's one frame: the shared local frame's x and y as they are, z = 0 (seen from above,
-x to the right and y up, as in the project's plots)."""
+"""The scene's one frame: the shared local frame's x and y as they are, z up from the ground
+(seen from above, x to the right and y up, as in the project's plots)."""
 
 Point = tuple[float, float]
+Point3 = tuple[float, float, float]
 Colour = tuple[float, float, float, float]
 
 VEHICLE = (0.12, 0.47, 0.71, 1.0)
@@ -22,6 +30,7 @@ GOAL = (0.17, 0.63, 0.17, 0.8)
 SLOT = (0.5, 0.5, 0.5, 0.5)
 ASSIGNMENT = (0.6, 0.6, 0.6, 0.8)
 REFERENCE = (1.0, 0.5, 0.05, 0.9)
+FENCE = (0.84, 0.15, 0.16, 0.9)
 VEHICLE_SIZE = 2.0
 GOAL_SIZE = 1.5
 SLOT_SIZE = 1.0
@@ -39,21 +48,25 @@ def _colour(c: Colour) -> dict:
     return {"r": c[0], "g": c[1], "b": c[2], "a": c[3]}
 
 
-def _pose(p: Point) -> dict:
-    return {"position": {"x": p[0], "y": p[1], "z": 0.0}, "orientation": _IDENTITY}
+def _pose(p: Point3) -> dict:
+    return {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": _IDENTITY}
 
 
-def _shape(p: Point, size: float, colour: dict) -> dict:
+def _shape(p: Point3, size: float, colour: dict) -> dict:
     """A SpherePrimitive or CubePrimitive (they have the same fields)."""
     return {"pose": _pose(p), "size": {"x": size, "y": size, "z": size}, "color": colour}
 
 
-def _lines(pairs: Sequence[tuple[Point, Point]], colour: Colour, thickness_px: float) -> dict:
-    """A LinePrimitive of type LINE_LIST (2): one segment per pair."""
-    points = [{"x": p[0], "y": p[1], "z": 0.0} for pair in pairs for p in pair]
+def _lines(
+    pairs: Sequence[tuple[Point3, Point3]], colour: Colour, thickness_px: float, kind: int = 2
+) -> dict:
+    """A LinePrimitive of type LINE_LIST (2): one segment per pair (LINE_LOOP, 1: the first
+    points of the pairs, in order, closed)."""
+    ends = pairs if kind == 2 else [pair[:1] for pair in pairs]
+    points = [{"x": p[0], "y": p[1], "z": p[2]} for pair in ends for p in pair]
     return {
-        "type": 2,
-        "pose": _pose((0.0, 0.0)),
+        "type": kind,
+        "pose": _pose((0.0, 0.0, 0.0)),
         "thickness": thickness_px,
         "scale_invariant": True,
         "points": points,
@@ -63,9 +76,9 @@ def _lines(pairs: Sequence[tuple[Point, Point]], colour: Colour, thickness_px: f
     }
 
 
-def _label(p: Point, text: str) -> dict:
+def _label(p: Point3, text: str) -> dict:
     """A TextPrimitive that faces the camera, a little above and beside p."""
-    pose = _pose((p[0] + VEHICLE_SIZE, p[1] + VEHICLE_SIZE))
+    pose = _pose((p[0] + VEHICLE_SIZE, p[1] + VEHICLE_SIZE, p[2]))
     return {
         "pose": pose,
         "billboard": True,
@@ -94,30 +107,54 @@ def scene_update(
     goals: Mapping[int, Point],
     slots: Sequence[Point],
     references: Mapping[int, int],
+    altitudes: Mapping[int, float],
+    fence: Fence | None = None,
 ) -> dict:
     """Five entities, each replacing its previous version: vehicles (spheres with their system
-    ids), goals (cubes), slots (small grey spheres), assignment lines (vehicle to goal) and
-    reference lines (vehicle to its reference vehicle)."""
+    ids) at their altitudes, goals (cubes) at their vehicles' altitudes, slots (small grey
+    spheres) at the vehicles' mean altitude, assignment lines (vehicle to goal) and reference
+    lines (vehicle to its reference vehicle); a sixth, the fence (red loops on the ground and
+    at its ceiling), if there is one."""
     vehicle, goal, slot = _colour(VEHICLE), _colour(GOAL), _colour(SLOT)
-    assigned = [(positions[s], g) for s, g in goals.items() if s in positions]
-    referenced = [
-        (positions[s], positions[r]) for s, r in references.items() if {s, r} <= positions.keys()
-    ]
+    at = {s: (*p, altitudes.get(s, 0.0)) for s, p in positions.items()}
+    aims = {s: (*g, altitudes.get(s, 0.0)) for s, g in goals.items()}
+    level = sum(p[2] for p in at.values()) / len(at) if at else 0.0
+    assigned = [(at[s], g) for s, g in aims.items() if s in at]
+    referenced = [(at[s], at[r]) for s, r in references.items() if {s, r} <= at.keys()]
     assignment = [_lines(assigned, ASSIGNMENT, 1.0)] if assigned else []
     reference = [_lines(referenced, REFERENCE, 2.0)] if referenced else []
     entities = [
         _entity(
             time_ns,
             "vehicles",
-            spheres=[_shape(p, VEHICLE_SIZE, vehicle) for p in positions.values()],
-            texts=[_label(p, str(s)) for s, p in positions.items()],
+            spheres=[_shape(p, VEHICLE_SIZE, vehicle) for p in at.values()],
+            texts=[_label(p, str(s)) for s, p in at.items()],
         ),
-        _entity(time_ns, "goals", cubes=[_shape(p, GOAL_SIZE, goal) for p in goals.values()]),
-        _entity(time_ns, "slots", spheres=[_shape(p, SLOT_SIZE, slot) for p in slots]),
+        _entity(time_ns, "goals", cubes=[_shape(p, GOAL_SIZE, goal) for p in aims.values()]),
+        _entity(time_ns, "slots", spheres=[_shape((*p, level), SLOT_SIZE, slot) for p in slots]),
         _entity(time_ns, "assignment", lines=assignment),
         _entity(time_ns, "references", lines=reference),
     ]
+    if fence is not None:
+        entities.append(_entity(time_ns, "fence", lines=_fence_lines(fence)))
     return {"deletions": [], "entities": entities}
+
+
+def _fence_lines(fence: Fence) -> list[dict]:
+    """The fence's polygon as LINE_LOOPs on the ground and at its ceiling."""
+    heights = [0.0] if fence.max_altitude is None else [0.0, fence.max_altitude]
+    return [_lines([((x, y, z),) for x, y in fence.vertices], FENCE, 2.0, kind=1) for z in heights]
+
+
+def geojson(fence: Fence, origin: Origin) -> dict:
+    """A foxglove.GeoJSON of the fence's polygon (longitude, latitude around origin), for
+    Foxglove's Map panel."""
+    north, east = np.array((*fence.vertices, fence.vertices[0]), dtype=float).T
+    latitude, longitude, _ = to_geodetic(origin, north, east, np.zeros_like(north))
+    ring = [[lon, lat] for lon, lat in zip(longitude.tolist(), latitude.tolist(), strict=True)]
+    polygon = {"type": "Polygon", "coordinates": [ring]}
+    feature = {"type": "Feature", "geometry": polygon, "properties": {"name": "fence"}}
+    return {"geojson": json.dumps({"type": "FeatureCollection", "features": [feature]})}
 
 
 UNKNOWN_COVARIANCE = 0
@@ -257,6 +294,14 @@ LOCATION_FIX_SCHEMA = {
             "type": "integer",
             "description": "0 UNKNOWN, 1 APPROXIMATED, 2 DIAGONAL_KNOWN, 3 KNOWN",
         },
+    },
+}
+GEOJSON_SCHEMA = {
+    "title": GEOJSON,
+    "description": "GeoJSON data for annotating maps",
+    "type": "object",
+    "properties": {
+        "geojson": {"type": "string", "description": "GeoJSON data encoded as a string"}
     },
 }
 LOG_SCHEMA = {

@@ -1,4 +1,4 @@
-"""What a recording says about its run: command line, parameters, seed, geodetic origin,
+"""What a recording says about its run: command line, parameters, seed, geodetic origin, geofence,
 versions, dialect."""
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin, parse_origin
 from protocol.mavlink import dialect
+from vehicle_sim.fence import Fence, fence_from
 
 DIALECT_XML = Path(dialect.__file__).resolve().parents[1] / f"{dialect.DIALECT}.xml"
 """protocol/formation.xml (the generated module is protocol/generated/formation.py)."""
@@ -73,6 +74,17 @@ def origin_text(origin: Origin) -> str:
     return f"{origin.latitude!r},{origin.longitude!r},{origin.altitude!r}"
 
 
+def fence_of(metadata: Mapping[str, str]) -> Fence | None:
+    """The station's fence a recording names (None: none, or a recording made before fences)."""
+    text = metadata.get("fence")
+    if not text:
+        return None
+    try:
+        return fence_from(json.loads(text), DEFAULT_ORIGIN)
+    except (json.JSONDecodeError, InputError) as exc:
+        raise InputError(f"the recording's fence is damaged: {exc}") from None
+
+
 def origin_of(metadata: Mapping[str, str]) -> Origin:
     """The station's origin a recording names (one made before it did: the default origin);
     InputError if it is damaged."""
@@ -90,8 +102,10 @@ def run_metadata(
     parameters: Mapping[str, object],
     seed: int | None,
     origin: Origin = DEFAULT_ORIGIN,
+    fence: Fence | None = None,
 ) -> dict[str, str]:
-    """The "formation" metadata record (MCAP metadata values are strings)."""
+    """The "formation" metadata record (MCAP metadata values are strings); the fence in its
+    local format, or "" for none."""
     files = dialect_files()
     version = re.search(rb"<version>\s*(\d+)\s*</version>", files[0].read_bytes())
     return {
@@ -99,6 +113,7 @@ def run_metadata(
         "parameters": json.dumps(jsonable(parameters), sort_keys=True),
         "seed": "" if seed is None else str(seed),
         "origin": origin_text(origin),
+        "fence": "" if fence is None else json.dumps(fence.as_local()),
         "started_utc": datetime.now(UTC).isoformat(timespec="milliseconds"),
         "formation_gcs_version": _version("formation-gcs"),
         "pymavlink_version": _version("pymavlink"),

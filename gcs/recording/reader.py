@@ -75,6 +75,8 @@ class Scene:
     goals: dict[int, Point]
     slots: list[Point]
     references: dict[int, int]
+    altitudes: dict[int, float] = field(default_factory=dict)
+    """Each vehicle's altitude above its home (none in a recording made before altitudes)."""
 
 
 @dataclass
@@ -253,6 +255,7 @@ class _Scan:
                     goals=_by_system(document["goals"]),
                     slots=[(p["x"], p["y"]) for p in document["slots"]],
                     references={r["system"]: r["reference"] for r in document["references"]},
+                    altitudes={p["system"]: p["z"] for p in document["positions"] if "z" in p},
                 )
             )
 

@@ -37,6 +37,7 @@ from protocol.address import SockAddr
 from protocol.errors import InputError
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage
+from vehicle_sim.fence import Fence
 
 logger = logging.getLogger(__name__)
 
@@ -60,7 +61,8 @@ def log_path(directory: str | Path = "logs", now: datetime | None = None) -> Pat
 class Recorder:
     """Records a GCS run to path (parents created). Pass ``frame`` as the Link's on_frame; call
     ``event`` and ``scene`` as things happen, ``close`` at the end. origin: the station's, around
-    which the scenes' positions are given latitudes and longitudes. Its calls may come from
+    which the scenes' positions are given latitudes and longitudes; fence: the station's, drawn in
+    every scene and on the map. Its calls may come from
     several threads (a station's beacon sends, and so records, frames while its loop records
     events).
 
@@ -79,6 +81,7 @@ class Recorder:
         seed: int | None = None,
         link: str = "",
         origin: Origin = DEFAULT_ORIGIN,
+        fence: Fence | None = None,
     ) -> None:
         self.path = Path(path)
         try:
@@ -104,7 +107,11 @@ class Recorder:
         self._close_pending = False
         self._closed = False
         metadata = run_metadata(
-            sys.argv if command_line is None else command_line, parameters or {}, seed, origin
+            sys.argv if command_line is None else command_line,
+            parameters or {},
+            seed,
+            origin,
+            fence,
         )
         self._put(START, time.time_ns(), {"metadata": metadata, "link": link})
         atexit.register(self.close)
@@ -138,10 +145,17 @@ class Recorder:
         goals: Mapping[int, tuple[float, float]],
         slots: Sequence[tuple[float, float]],
         references: Mapping[int, int],
+        altitudes: Mapping[int, float],
     ) -> None:
         """Record what the GCS knows in one time slot: positions and goals by system id, the
-        formation's slots, each vehicle's reference vehicle."""
-        scene = {"positions": positions, "goals": goals, "slots": slots, "references": references}
+        formation's slots, each vehicle's reference vehicle, each vehicle's altitude."""
+        scene = {
+            "positions": positions,
+            "goals": goals,
+            "slots": slots,
+            "references": references,
+            "altitudes": altitudes,
+        }
         self._put(SCENE, int(time_s * 1e9), scene)
 
     def close(self) -> None:

@@ -94,7 +94,12 @@ SCENE = {
     "description": "What the GCS knows in one time slot (local frame, metres, x north, y east)",
     "type": "object",
     "properties": {
-        "positions": _list_of("Vehicle positions", system=_VEHICLE, **_POINT["properties"]),
+        "positions": _list_of(
+            "Vehicle positions, with z the altitude above its home",
+            system=_VEHICLE,
+            **_POINT["properties"],
+            z={"type": "number"},
+        ),
         "goals": _list_of("Goal of each vehicle", system=_VEHICLE, **_POINT["properties"]),
         "slots": _list_of("Slots of the current formation", **_POINT["properties"]),
         "references": _list_of(

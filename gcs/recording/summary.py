@@ -80,19 +80,48 @@ def refused_counts(frames: list[RawFrame]) -> list[list]:
     return [[what, peer, n] for (what, peer), n in sorted(refused.items())]
 
 
+VEHICLE_HEADERS = ["system", "autopilot", "mode", "armed", "alt (m)", "batt (%)", "first (s)",
+                   "last (s)", "frames", "missing", "found", "lost"]  # fmt: skip
+"""The vehicles table: its state at its last frames, then its link's quality (frames heard,
+frames missing from its sequence numbers, found and lost events)."""
+_LAST = ("HEARTBEAT", "GLOBAL_POSITION_INT", "SYS_STATUS")
+"""The messages whose last one gives a vehicle's state in the table."""
+
+
+@dataclass
+class _Heard:
+    first_ns: int
+    last_ns: int
+    frames: int = 0
+    missing: int = 0
+    sequence: dict[int, int] = field(default_factory=dict)
+    """The last sequence number of each of its components."""
+    last: dict[str, bytes] = field(default_factory=dict)
+
+    def add(self, frame: RawFrame) -> None:
+        data = frame.data
+        self.last_ns, self.frames = frame.time_ns, self.frames + 1
+        component, seq = _component_and_sequence(data)
+        before = self.sequence.get(component)
+        if before is not None:
+            self.missing += (seq - before - 1) % 256
+        self.sequence[component] = seq
+        kind = frame_type(data)
+        if kind in _LAST:
+            self.last[kind] = data
+
+
 def vehicle_rows(recording: Recording) -> list[list]:
-    """Per vehicle heard (its system id, "NETWORK:SYSID" beyond the first network): first and
-    last frame (s), frames, found and lost events."""
-    seen: dict[int, list] = {}
+    """Per vehicle heard (its system id, "NETWORK:SYSID" beyond the first network), as
+    VEHICLE_HEADERS: its autopilot, mode, armed, altitude and battery as its last HEARTBEAT,
+    GLOBAL_POSITION_INT and SYS_STATUS said, then first and last frame (s), frames, frames
+    missing, found and lost events."""
+    seen: dict[int, _Heard] = {}
     for frame in recording.frames:
         if frame.tx or frame.dropped or not is_vehicle_sysid(frame_source(frame.data)):
             continue
         key = vehicle_id(network_of_flags(frame.flags), frame_source(frame.data))
-        row = seen.get(key)
-        if row is None:
-            seen[key] = [frame.time_ns, frame.time_ns, 1]
-        else:
-            row[1], row[2] = frame.time_ns, row[2] + 1
+        seen.setdefault(key, _Heard(frame.time_ns, frame.time_ns)).add(frame)
     events = Counter(
         (e.kind, _system(e.data))
         for e in recording.events
@@ -101,14 +130,49 @@ def vehicle_rows(recording: Recording) -> list[list]:
     return [
         [
             vehicle_name(s),
-            _seconds(recording, first),
-            _seconds(recording, last),
-            count,
+            *_state(heard.last),
+            _seconds(recording, heard.first_ns),
+            _seconds(recording, heard.last_ns),
+            heard.frames,
+            heard.missing,
             events["vehicle_found", s],
             events["vehicle_lost", s],
         ]
-        for s, (first, last, count) in sorted(seen.items())
+        for s, heard in sorted(seen.items())
     ]
+
+
+def _component_and_sequence(data: bytes) -> tuple[int, int]:
+    """A frame's component id and sequence number, from its header (MAVLink 2 or 1)."""
+    if data[0] == dialect.PROTOCOL_MARKER_V2:
+        return data[6], data[4]
+    return data[4], data[2]
+
+
+def _state(last: dict[str, bytes]) -> list[object]:
+    """Autopilot, mode, armed, altitude (m) and battery (%) from its last frames ("-": none)."""
+    beat, position, status = (_decoded(last.get(kind)) for kind in _LAST)
+    state: list[object] = ["-"] * 5
+    if beat is not None:
+        entry = dialect.enums["MAV_AUTOPILOT"].get(beat.autopilot)
+        state[0] = entry.name.removeprefix("MAV_AUTOPILOT_").lower() if entry else beat.autopilot
+        state[1] = beat.custom_mode
+        state[2] = "yes" if beat.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED else "no"
+    if position is not None:
+        state[3] = round(position.relative_alt / 1000, 2)
+    if status is not None and status.battery_remaining >= 0:
+        state[4] = status.battery_remaining
+    return state
+
+
+def _decoded(data: bytes | None):
+    """A frame decoded (None: none, or it does not decode)."""
+    if data is None:
+        return None
+    try:
+        return dialect.MAVLink(None).decode(bytearray(data))
+    except dialect.MAVError:  # a damaged frame: the table says "-"
+        return None
 
 
 def is_fault(event: Event) -> bool:
@@ -214,8 +278,7 @@ def summary(
     vehicles = vehicle_rows(recording)
     lines += ["", f"vehicles: {len(vehicles)}"]
     if vehicles:
-        headers = ["system", "first (s)", "last (s)", "frames", "found", "lost"]
-        lines.append(format_table(headers, vehicles))
+        lines.append(format_table(VEHICLE_HEADERS, vehicles))
     headers, rows = phase_rows(recording, spans)
     lines += ["", f"phases: {len(rows)}"]
     if rows:

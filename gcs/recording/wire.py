@@ -56,6 +56,7 @@ EVENTS_TOPIC = "/events"
 LOG_TOPIC = "/log"
 SCENE_TOPIC = "/formation/scene"
 SCENE_3D_TOPIC = "/scene"
+FENCE_TOPIC = "/fence"
 METADATA_NAME = "formation"
 
 _PORT = struct.Struct("<H")

@@ -30,7 +30,7 @@ from gcs.recording.channels import (
     schema_of,
 )
 from gcs.recording.decoded import Decoder, Originals, topic
-from gcs.recording.metadata import origin_of
+from gcs.recording.metadata import fence_of, origin_of
 from gcs.recording.wire import (
     EVENT,
     FRAME,
@@ -45,6 +45,7 @@ from gcs.recording.wire import (
 )
 from protocol.geodetic import DEFAULT_ORIGIN
 from protocol.mavlink import MAVLinkMessage, dialect, frame_source, vehicle_id
+from vehicle_sim.fence import Fence
 
 CHUNK_BYTES = 512 * 1024
 RAW_MESSAGE_BYTES = 64 * 1024
@@ -66,6 +67,7 @@ class McapRecording:
         self._decoder = Decoder()
         self._originals = Originals()
         self._origin = DEFAULT_ORIGIN
+        self._fence: Fence | None = None
         self._frames = 0
         self._raw = 0
         self._batch = bytearray()
@@ -99,6 +101,7 @@ class McapRecording:
     def _start(self, start: dict) -> None:
         self._mcap.add_metadata(METADATA_NAME, start["metadata"])
         self._origin = origin_of(start["metadata"])
+        self._fence = fence_of(start["metadata"])
         self._mcap.flush()  # a valid MCAP start on disk at once
         schema = self._mcap.register_schema(RAW_ENCODING, RAW_ENCODING, RAW_LAYOUT.encode())
         info = {"link": start["link"], "dialect": dialect.DIALECT}
@@ -140,9 +143,12 @@ class McapRecording:
         goals = _points(scene["goals"])
         slots = [tuple(p) for p in scene["slots"]]
         references = {int(s): int(r) for s, r in scene["references"].items()}
+        altitudes = {int(s): float(a) for s, a in scene["altitudes"].items()}
         for topic_, document in [
-            *scene_messages(time_ns, positions, goals, slots, references),
-            *location_messages(time_ns, positions, self._origin),
+            *scene_messages(
+                time_ns, positions, goals, slots, references, altitudes, self._fence, self._origin
+            ),
+            *location_messages(time_ns, positions, self._origin, altitudes),
         ]:
             self._message(topic_, time_ns, document)
 

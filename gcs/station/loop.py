@@ -102,6 +102,7 @@ class Station:
             config.layers,
             config.ready_timeout_s,
             config.origin,
+            config.fence,
         )
         self.pilots = Pilots(briefing, self.swarm)
         self.relay = Relay(sensing_radius(config.sim.rule), self.pilots, self.now)
@@ -299,7 +300,8 @@ class Station:
         shown, aims, slots, references = flight.scene(positions)
         for key, home in self.roster.homing.goals().items():
             shown[key], aims[key] = self.swarm.vehicles[key].position, home
-        self.observer.scene(time.time(), shown, aims, slots, references)
+        altitudes = {key: self.swarm.vehicles[key].altitude or 0.0 for key in shown}
+        self.observer.scene(time.time(), shown, aims, slots, references, altitudes)
 
     def route(self, flight: Flight, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`Relay.route` of the members at these positions and the vehicles flying home."""
@@ -351,9 +353,15 @@ class Station:
             self.inbox.take(self.pilots.adopt(vehicle, now))
 
     def _ask_vehicles(self, now: float) -> None:
-        """Bring to flight the vehicles that will fly or may join."""
+        """Bring to flight the vehicles that will fly or may join; one not armed yet that fails
+        its pre-flight checks is left out instead (`Roster.preflight_problem`)."""
         for key in self.roster.wanted() + self.roster.candidates(now):
-            self.pilots.of(key).ask(self.swarm.vehicles[key], now)
+            vehicle = self.swarm.vehicles[key]
+            problem = None if vehicle.armed else self.roster.preflight_problem(vehicle, now)
+            if problem is None:
+                self.pilots.of(key).ask(vehicle, now)
+            else:
+                self.roster.leave(key, problem, now)
 
     def _stream_orders(self) -> None:
         if self._flight is not None:

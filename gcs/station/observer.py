@@ -75,9 +75,11 @@ class Observer(Protocol):
         goals: dict[VehicleId, Point],
         slots: list[Point],
         references: dict[VehicleId, VehicleId],
+        altitudes: dict[VehicleId, float],
     ) -> None:
         """Once per slot: positions as reported and goals by vehicle id, the formation's slots in
-        the local frame, and each follower's reference vehicle id (leader mode)."""
+        the local frame, each follower's reference vehicle id (leader mode), and each vehicle's
+        altitude above its home as it reports it (0 on the plane)."""
 
     def close(self) -> None:
         """The station is done."""
@@ -92,7 +94,7 @@ class NullObserver:
     def event(self, time_s: float, kind: EventKind, data: dict) -> None:
         pass
 
-    def scene(self, time_s, positions, goals, slots, references) -> None:
+    def scene(self, time_s, positions, goals, slots, references, altitudes) -> None:
         pass
 
     def close(self) -> None:
@@ -113,9 +115,9 @@ class Observers:
         for observer in self._observers:
             observer.event(time_s, kind, data)
 
-    def scene(self, time_s, positions, goals, slots, references) -> None:
+    def scene(self, time_s, positions, goals, slots, references, altitudes) -> None:
         for observer in self._observers:
-            observer.scene(time_s, positions, goals, slots, references)
+            observer.scene(time_s, positions, goals, slots, references, altitudes)
 
     def close(self) -> None:
         for observer in self._observers:

@@ -341,14 +341,24 @@ class Operator:
             "armed": vehicle.armed,
             "position": None if position is None else [float(v) for v in position],
             "altitude": vehicle.altitude,
+            "flight": _flight(vehicle.landed_state),
             "battery": vehicle.battery,
             "phase": None if state is None else state.phase,
             "flags": None if state is None else int(state.flags),
             "last_heard_s": round(now - vehicle.heard_s, 3),
+            "frames_lost": vehicle.missing_frames,
             "member": key in self.roster.robot,
             "lost": vehicle.lost,
             "left_out": self.roster.left_out.get(key),
         }
+
+
+def _flight(landed_state: int | None) -> str | None:
+    """MAV_LANDED_STATE in words: "on ground", "in air", "takeoff", "landing" (None: not told)."""
+    entry = dialect.enums["MAV_LANDED_STATE"].get(landed_state) if landed_state else None
+    if entry is None:
+        return None
+    return entry.name.removeprefix("MAV_LANDED_STATE_").replace("_", " ").lower()
 
 
 def _name(data: object) -> str:

@@ -29,10 +29,12 @@ from gcs.station.homing import Homing
 from gcs.station.membership import LossPolicy, admit_delay, orders_without, phase_without
 from gcs.station.pilots import Pilots
 from gcs.station.swarm import Swarm, Tracked
-from protocol.mavlink import VehicleId, vehicle_name
+from protocol.mavlink import HEARTBEAT_PERIOD_S, VehicleId, vehicle_name
 
 REPEAT_S = 10.0
 """What a vehicle waits for is told again after this long."""
+STEADY_BEAT_S = 3 * HEARTBEAT_PERIOD_S
+"""A vehicle whose last HEARTBEAT is older than this fails its pre-flight check: three missed."""
 
 
 class Planned(NamedTuple):
@@ -176,7 +178,7 @@ class Roster:
         others are left out, landed if they flew), if enough of them do."""
         ready = self.ready()
         for key in ready:
-            problem = self._unfit_to_fly(self.swarm.vehicles[key])
+            problem = self.preflight_problem(self.swarm.vehicles[key], now)
             if problem is not None:
                 self._land(key, problem, now)
         passed = [key for key in ready if key not in self.left_out]
@@ -187,10 +189,15 @@ class Roster:
             )
         self.members = passed
 
-    def _unfit_to_fly(self, vehicle: Tracked) -> str | None:
-        """The pre-flight checks of a vehicle before the first plan: its battery (once
-        reported) at least the minimum, and where it is inside the station's fence."""
+    def preflight_problem(self, vehicle: Tracked, now: float) -> str | None:
+        """The pre-flight checks of a vehicle, before the station arms one of ours and before
+        the first plan: its heartbeat steady (heard within STEADY_BEAT_S), its battery (once
+        reported) at least the minimum, and where it is (once reported) inside the station's
+        fence. (Its position estimate and its autopilot's setpoint mode are checked on its way
+        to flight: `Pilot.ready`.)"""
         minimum, fence = self.config.battery_min, self.config.fence
+        if now - vehicle.beat_s > STEADY_BEAT_S:
+            return f"pre-flight: no heartbeat for {now - vehicle.beat_s:.1f} s"
         if vehicle.battery is not None and vehicle.battery < minimum:
             return f"pre-flight: battery {vehicle.battery}%, below {minimum:g}%"
         if (

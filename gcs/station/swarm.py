@@ -276,6 +276,7 @@ class Swarm:
         if seconds > DEAF_GRACE_S:
             for vehicle in self.vehicles.values():
                 vehicle.heard_s += seconds - DEAF_GRACE_S
+                vehicle.beat_s += seconds - DEAF_GRACE_S
 
     def present(self) -> list[VehicleId]:
         """Ids of the vehicles not lost, ascending."""

@@ -40,6 +40,7 @@ import numpy as np
 
 from gcs.control.requests import Action
 from gcs.station.messages import pursues
+from gcs.station.pilots.fence_upload import FenceUpload, Param, fence_items
 from gcs.station.pilots.handshake import Command, Handshake, SetpointMode
 from gcs.station.pilots.pilot import Briefing, Pilot, Taken
 from gcs.station.swarm import Tracked
@@ -79,6 +80,8 @@ class Model:
     sent_s: float = -math.inf
     confirmed: tuple[float, float] | None = None
     waiting: MAVLinkMessage | None = None
+    fence: FenceUpload | None = None
+    """The station's fence on its way to the autopilot (None: the station has none)."""
 
     def packed(self, msg: MAVLinkMessage) -> MAVLinkMessage:
         """msg as the vehicle would have sent it: packed under its system id."""
@@ -100,6 +103,12 @@ class Hosted(Pilot):
     @abstractmethod
     def steps(cls, altitude: float) -> list[Command]:
         """The commands that bring a vehicle of this kind to flight at altitude, in order."""
+
+    @classmethod
+    @abstractmethod
+    def fence_params(cls, fence: Fence) -> list[Param]:
+        """The parameters (name, value) that enable an uploaded fence, its ceiling and its
+        breach action on this kind, in order."""
 
     def __init__(self, briefing: Briefing) -> None:
         super().__init__(briefing)
@@ -131,6 +140,9 @@ class Hosted(Pilot):
             sign_outgoing(encoder, self._signing_key, vehicle.network, time.time())
         handshake = self._handshake(briefing.layers.of(vehicle.id), now)
         hosted = Model(vehicle, model, handshake, encoder, model.position.copy())
+        if briefing.fence is not None:
+            items = fence_items(briefing.fence, briefing.origin, vehicle.sysid)
+            hosted.fence = FenceUpload(vehicle.sysid, items, self.fence_params(briefing.fence))
         self.vehicles[vehicle.id] = hosted
         for request in stream_requests(vehicle.sysid):  # again: a PX4 had no need to be asked
             self.networks.send(request, vehicle.id)
@@ -151,7 +163,12 @@ class Hosted(Pilot):
             hosted.model.slot_rate = slot_rate
 
     def failures(self) -> dict[VehicleId, str]:
-        return {s: h.handshake.failure for s, h in self.vehicles.items() if h.handshake.failure}
+        """Its vehicles whose handshake failed, or that refused the fence."""
+        failed = {s: h.handshake.failure for s, h in self.vehicles.items() if h.handshake.failure}
+        refused = {
+            s: h.fence.failure for s, h in self.vehicles.items() if h.fence and h.fence.failure
+        }
+        return refused | failed
 
     def waiting(self, now: float) -> dict[VehicleId, tuple[str, float]]:
         return {
@@ -161,8 +178,14 @@ class Hosted(Pilot):
         }
 
     def heard(self, vehicle: Tracked, msg: MAVLinkMessage, now: float) -> None:
+        """A COMMAND_ACK to its handshake; its side of the fence's upload."""
+        hosted = self.vehicles[vehicle.id]
         if msg.get_type() == "COMMAND_ACK":
-            self.vehicles[vehicle.id].handshake.acknowledged(msg, now, vehicle.warning)
+            hosted.handshake.acknowledged(msg, now, vehicle.warning)
+        elif hosted.fence is not None:
+            reply = hosted.fence.heard(msg, now)
+            if reply is not None:
+                self.networks.send(reply, vehicle.id)
 
     def act(self, vehicle: Tracked, action: Action, now: float) -> int | None:
         """Hold and resume are its model's (its setpoint stays where it is, or goes on); land
@@ -194,8 +217,10 @@ class Hosted(Pilot):
         """Nothing: its handshake arms it and sets its mode (`service`)."""
 
     def ready(self, vehicle: Tracked) -> bool:
-        handshake = self.vehicles[vehicle.id].handshake
-        return vehicle.armed and vehicle.state is not None and handshake.done
+        """In the air at its altitude, with the station's fence (if any) its own."""
+        hosted = self.vehicles[vehicle.id]
+        fenced = hosted.fence is None or hosted.fence.done
+        return vehicle.armed and vehicle.state is not None and hosted.handshake.done and fenced
 
     def acknowledged(self, vehicle: Tracked, order: MAVLinkMessage) -> bool:
         return pursues(vehicle.state, self.vehicles[vehicle.id].confirmed, order)
@@ -264,6 +289,9 @@ class Hosted(Pilot):
             command = handshake.due(vehicle.sysid, now)
             if command is not None:
                 self.networks.send(command, key)
+            upload = hosted.fence.due(now) if hosted.fence is not None else None
+            if upload is not None:
+                self.networks.send(upload, key)
             streams = self.stream_on_ground or handshake.done
             if streams and handshake.failure is None and not handshake.landing:
                 self._stream(hosted, now)

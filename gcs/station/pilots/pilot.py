@@ -15,6 +15,7 @@ from gcs.station.swarm import Tracked, VehicleKind
 from protocol.geodetic import DEFAULT_ORIGIN, Origin
 from protocol.mavlink import MAVLinkMessage, VehicleId
 from protocol.networks import Networks
+from vehicle_sim.fence import Fence
 
 ANSWER_TIMEOUT_S = 5.0
 """A vehicle's COMMAND_ACK to an operator's command is awaited (and the command repeated) this
@@ -28,8 +29,8 @@ station to take as if that vehicle had sent it."""
 class Briefing:
     """What every pilot of a station is given: the run's rule and seed, its clock (lockstep or
     real time at slot_rate), the station's links, and how its vehicles fly: at their layers'
-    altitudes above their homes, a stock autopilot ready within ready_s of being found,
-    positions around origin."""
+    altitudes above their homes, a stock autopilot ready within ready_s of being found (the
+    station's fence, if any, uploaded to it), positions around origin."""
 
     sim: SimParams
     seed: int
@@ -39,6 +40,7 @@ class Briefing:
     layers: Layers = Layers()
     ready_s: float = READY_TIMEOUT_S
     origin: Origin = DEFAULT_ORIGIN
+    fence: Fence | None = None
 
 
 class Pilot(ABC):
