@@ -162,8 +162,9 @@ def test_the_pre_flight_checks_name_the_first_problem_of_each_vehicle():
 
     assert roster.preflight_problem(vehicle(9.5, 80, (0.0, 0.0)), 10.0) is None
     assert roster.preflight_problem(vehicle(9.5, None, (0.0, 0.0)), 10.0) is None  # not told
-    silent = roster.preflight_problem(vehicle(6.5, 80, (0.0, 0.0)), 10.0)
-    assert silent == "pre-flight: no heartbeat for 3.5 s"
+    assert roster.preflight_problem(vehicle(0.5, 80, (0.0, 0.0)), 10.0) is None  # 9.5 s ago
+    silent = roster.preflight_problem(vehicle(-0.5, 80, (0.0, 0.0)), 10.0)
+    assert silent == "pre-flight: no heartbeat for 10.5 s"
     weak = roster.preflight_problem(vehicle(9.5, 29, (0.0, 0.0)), 10.0)
     assert weak == "pre-flight: battery 29%, below 30%"
     outside = roster.preflight_problem(vehicle(9.5, 80, (60.0, 0.0)), 10.0)

@@ -176,8 +176,9 @@ def test_thirty_percent_loss_with_jitter_costs_time_not_safety(spawn, tmp_path):
     assert launch.wait(timeout=180) == 0, "\n".join(launch.stderr.lines[-20:])
     result = json.loads(launch.stdout.lines[-1])
     phases = result["phases"]
-    assert [p["reached"] for p in phases] == [True, True]
-    assert all(p["collisions"] == 0 and p["vehicles"] == 5 for p in phases)
+    said = "\n".join(launch.stderr.lines[-30:])
+    assert [p["reached"] for p in phases] == [True, True], said
+    assert all(p["collisions"] == 0 and p["vehicles"] == 5 for p in phases), (phases, said)
     counters = link_counters(read_recording(tmp_path / result["log"]))
     impaired = counters["impaired"]
     sent = impaired["dropped_out"] + counters["tx_frames"]

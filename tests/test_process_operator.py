@@ -73,7 +73,7 @@ def test_ctl_holds_lands_stops_takes_off_and_brings_home_own_and_plain_vehicles(
 
     status, reply = ctl(control, "takeoff", "2", "6", "--altitude=3")  # they fly again
     assert status == 0 and set(reply["results"]) == {"2", "6"}, reply
-    said(launch, "6: planning again for 5 vehicles")  # admitted, with 2 or after it
+    said(launch, "planning again for 5 vehicles")  # 2 and 6 admitted, together or one by one
     until(lambda: ctl(control, "status", "6")[1]["vehicles"][0]["altitude"] >= 2.4 or None)
     assert ctl(control, "return")[0] == 0
     phases = results_of(launch)

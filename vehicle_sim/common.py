@@ -124,7 +124,7 @@ class CommonVehicle:
         self.velocity = np.zeros(2)
         self.heading: float | None = None
         self.altitude = 0.0
-        """Metres above home (0 on the ground: our own vehicles are planar)."""
+        """Metres above home (0 on the ground)."""
         self.vertical_speed = 0.0
         self.home_position = self.position.copy()
         self.battery = battery_for(config.battery, config.vehicle_id)
@@ -313,8 +313,8 @@ class CommonVehicle:
         return dialect.MAV_STATE_ACTIVE if self.armed else dialect.MAV_STATE_STANDBY
 
     def landed_state(self) -> int:
-        """MAV_LANDED_STATE: in the air while armed, on the ground when not (planar: no
-        take-off or landing in between)."""
+        """MAV_LANDED_STATE: in the air while armed, on the ground when not (a vehicle that
+        takes off and lands says so in between)."""
         return dialect.MAV_LANDED_STATE_IN_AIR if self.armed else dialect.MAV_LANDED_STATE_ON_GROUND
 
     def extended_state(self) -> MAVLinkMessage:
@@ -324,7 +324,7 @@ class CommonVehicle:
         )
 
     def telemetry(self, now: float) -> MAVLinkMessage:
-        """LOCAL_POSITION_NED: position and velocity, z = -altitude (0 for our planar ones)."""
+        """LOCAL_POSITION_NED: position and velocity, z = -altitude."""
         x, y = self.position
         vx, vy = self.velocity
         z, vz = 0.0 - self.altitude, 0.0 - self.vertical_speed  # 0.0 - 0.0 is +0.0, as before

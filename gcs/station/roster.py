@@ -33,8 +33,10 @@ from protocol.mavlink import HEARTBEAT_PERIOD_S, VehicleId, vehicle_name
 
 REPEAT_S = 10.0
 """What a vehicle waits for is told again after this long."""
-STEADY_BEAT_S = 3 * HEARTBEAT_PERIOD_S
-"""A vehicle whose last HEARTBEAT is older than this fails its pre-flight check: three missed."""
+STEADY_BEAT_S = 10 * HEARTBEAT_PERIOD_S
+"""A vehicle whose last HEARTBEAT is older than this fails its pre-flight check: ten missed (on
+a link that loses 30% of its frames, ten in a row go missing once in 170,000 s; three in a row
+left a vehicle out of a 5-vehicle run in CI)."""
 
 
 class Planned(NamedTuple):

@@ -14,6 +14,8 @@ from gcs.station.swarm import OWN_RULE, Tracked
 from protocol.mavlink import MAVLinkMessage, VehicleId, dialect, network_of
 from protocol.messages import FORCE_DISARM, command_long, stream_requests
 
+AT_ALTITUDE_M = 0.01
+"""A vehicle this close below its take-off's altitude is at it (GLOBAL_POSITION_INT's mm)."""
 REQUEST_PERIOD_S = 1.0
 """Arming and state requests to a vehicle that has not answered are repeated this often, and an
 operator's commands."""
@@ -49,7 +51,9 @@ class OwnRule(Pilot):
         self._grounded: set[VehicleId] = set()
         """Told to land or stop: not armed again (until taken off, or lost and found anew)."""
         self._taking_off: set[VehicleId] = set()
-        """Its take-off accepted: ready once it says it is in the air."""
+        """Its take-off accepted: ready once it says it is in the air, at its altitude."""
+        self._altitudes: dict[VehicleId, float] = {}
+        """The altitude each was last told to take off to."""
         self._planar: set[VehicleId] = set()
         """It takes no take-off (NAV_TAKEOFF unsupported): it flies on the plane once armed."""
 
@@ -81,6 +85,7 @@ class OwnRule(Pilot):
     def _take_off_command(self, vehicle: Tracked, altitude: float | None = None) -> MAVLinkMessage:
         """NAV_TAKEOFF to altitude (default: its layer's), sent after its arming."""
         altitude = self.briefing.layers.of(vehicle.id) if altitude is None else altitude
+        self._altitudes[vehicle.id] = altitude
         return takeoff_command(altitude).message(vehicle.sysid)
 
     def _command(self, vehicle: Tracked, command: int, param1: float) -> None:
@@ -148,14 +153,19 @@ class OwnRule(Pilot):
         return []
 
     def ready(self, vehicle: Tracked) -> bool:
-        """Armed, with a state, and in the air after its take-off (or on the plane)."""
+        """Armed, with a state, and in the air after its take-off (or on the plane): its landed
+        state says so, and its altitude is its take-off's (a landed state from before the
+        take-off, overtaken on a jittery link, may say IN_AIR; its altitude then is lower)."""
         if not (vehicle.armed and vehicle.state is not None):
             return False
         if vehicle.id in self._planar:
             return True
+        altitude = vehicle.altitude
         return (
             vehicle.id in self._taking_off
             and vehicle.landed_state == dialect.MAV_LANDED_STATE_IN_AIR
+            and altitude is not None
+            and altitude >= self._altitudes.get(vehicle.id, 0.0) - AT_ALTITUDE_M
         )
 
     def acknowledged(self, vehicle: Tracked, order: MAVLinkMessage) -> bool:
