@@ -306,9 +306,8 @@ class Vehicle(CommonVehicle):
     def _land(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         """NAV_LAND: it lands where it is, descending from its altitude; one on the plane is
         down at once: it disarms and says so."""
-        if self._airborne:
-            return ACCEPTED, self._come_down(now, statustext("landing", dialect.MAV_SEVERITY_INFO))
-        return ACCEPTED, [statustext("landed", dialect.MAV_SEVERITY_INFO), *self._touch_down(now)]
+        said = "landing" if self._airborne else "landed"
+        return ACCEPTED, self._come_down(now, statustext(said, dialect.MAV_SEVERITY_INFO))
 
     def _take_off(self, msg: MAVLinkMessage, now: float) -> tuple[int, Reply]:
         """NAV_TAKEOFF: armed, up to param7 metres above home (in the air: to that altitude; a

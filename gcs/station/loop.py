@@ -19,7 +19,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gcs.control.requests import Action
 from gcs.evaluation.neighbours import sensing_radius
 from gcs.evaluation.phase_end import PhaseEnd
 from gcs.planning.orders import goals, orders_for
@@ -198,8 +197,7 @@ class Station:
         homing, began = self.roster.homing, self.now()
         if self.config.lockstep:
             for key in homing.ids():
-                self.roster.leave(key, "the run is over: landed on its way home", began)
-                self.pilots.act(key, Action.LAND, began)
+                self.roster.land(key, "the run is over: landed on its way home", began)
         sent = [key for key in homing.sent if not self.swarm.vehicles[key].lost]
 
         def down() -> bool:

@@ -161,7 +161,7 @@ class Roster:
             if battery is None or (key in self.left_out and key not in self.homing):
                 continue
             if battery < self.config.battery_land:
-                self._land(key, f"battery {battery}%: landed", now)
+                self.land(key, f"battery {battery}%: landed", now)
             elif battery < self.config.battery_return and key not in self.homing:
                 self.leave(key, f"battery {battery}%: returning home", now)
                 self.homing.send(key, self.homes[key], now)
@@ -170,7 +170,7 @@ class Roster:
             at = self.swarm.vehicles[key].position
             self._event(VehicleHome(key, now - self.homing.end(key), at))
 
-    def _land(self, key: VehicleId, reason: str, now: float) -> None:
+    def land(self, key: VehicleId, reason: str, now: float) -> None:
         """Landed where it is, and out of the swarm."""
         self.pilots.act(key, Action.LAND, now)
         self.leave(key, reason, now)
@@ -182,7 +182,7 @@ class Roster:
         for key in ready:
             problem = self.preflight_problem(self.swarm.vehicles[key], now)
             if problem is not None:
-                self._land(key, problem, now)
+                self.land(key, problem, now)
         passed = [key for key in ready if key not in self.left_out]
         if len(passed) < self.minimum:
             raise StationError(
